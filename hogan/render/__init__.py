@@ -17,7 +17,7 @@ from hogan.render.camera import (
     project,
     square_box,
 )
-from hogan.render.rasterize import Fragments, interpolate, interpolate_face_attrs, rasterize, rasterize_naive
+from hogan.render.raster import Fragments, interpolate, interpolate_face_attrs, rasterize, rasterize_naive
 from hogan.render.warp import grid_to_pixel, pixel_grid, pixel_to_grid, resize_flow, sample_at, warp_by_flow
 
 __all__ = [

@@ -16,10 +16,10 @@ Conventions (used by every module of :mod:`hogan.render`):
 
 Algorithm (no Python loop over faces or pixels): faces are grouped by the size class of their
 pixel bounding box; for each class the candidate pixels of all its faces form one dense
-``(faces, rows, cols)`` block, evaluated by broadcasting. Each covered candidate produces an
-int64 key ``(depth order << 32) | face`` and one ``scatter_reduce(amin)`` per block resolves the
-z-buffer with the tie rule built in. Barycentrics and depth are then recomputed once per
-covered pixel.
+``(rows * cols, faces)`` block, evaluated by broadcasting. Each candidate produces an int64
+key ``(nearness bits << 32) | (2**32 - 1 - face)`` (negative outside the face) and one
+``scatter_reduce(amax)`` per block resolves the z-buffer with the tie rule built in.
+Barycentrics and depth are then recomputed once per covered pixel.
 """
 from __future__ import annotations
 
@@ -236,6 +236,8 @@ def _raster_block(bj, bi, bidx, fidx, tab, kh, kw, height, width, keys):
         val.add_(t[3 + e][None] * py)  # (A px + B py) first, then + C: fixed evaluation order
         val.add_(t[6 + e][None])
         emin = val if emin is None else torch.minimum(emin, val)
+    # -0.0 + 0.0 == +0.0: a centre exactly on an edge (E == 0, of either zero sign) is inside.
+    emin = emin + 0.0
     near = t[9][None] * px
     near.add_(t[10][None] * py).add_(t[11][None])
     near = torch.copysign(near, emin)
