@@ -19,8 +19,9 @@ setup(
         "pyyaml>=6.0",
         "tqdm>=4.60",
         "pillow>=9.0",
+        "xatlas>=0.0.9",
     ],
     extras_require={
-        "dev": ["pytest>=7.0"],
+        "dev": ["pytest>=7.0", "smplx==0.1.28"],
     },
 )

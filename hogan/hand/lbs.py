@@ -57,14 +57,15 @@ def rigid_transforms(rot_mats: torch.Tensor, joints: torch.Tensor, parents: torc
         rest-pose points to posed points (rest joint location removed), ready for skinning.
     """
     bsz, nj = joints.shape[:2]
+    par = [int(p) for p in parents.tolist()]  # one host copy, not one device sync per joint
     rel = joints.clone()
-    rel[:, 1:] = joints[:, 1:] - joints[:, parents[1:]]
+    rel[:, 1:] = joints[:, 1:] - joints[:, par[1:]]
     top = torch.cat([rot_mats, rel[..., None]], dim=-1)  # (B, J, 3, 4)
     bottom = rot_mats.new_tensor([0.0, 0.0, 0.0, 1.0]).expand(bsz, nj, 1, 4)
     local = torch.cat([top, bottom], dim=-2)  # (B, J, 4, 4)
     chain = [local[:, 0]]
     for j in range(1, nj):
-        chain.append(torch.matmul(chain[int(parents[j])], local[:, j]))
+        chain.append(torch.matmul(chain[par[j]], local[:, j]))
     glob = torch.stack(chain, dim=1)
     posed_joints = glob[:, :, :3, 3]
     # Remove the rest-pose joint location: T_rel = T_glob - [0 | R_glob @ J_rest].
