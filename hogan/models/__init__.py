@@ -1,0 +1,62 @@
+"""HOGAN networks: generator streams, feature samplers, fusion, discriminator (paper §3.2).
+
+Typical use::
+
+    from hogan.models import GeneratorConfig, DiscriminatorConfig, build_generator, PatchDiscriminator
+    G = build_generator(GeneratorConfig.preset("cpu"))
+    D = PatchDiscriminator(DiscriminatorConfig.preset("cpu"))
+    out = G(inputs)                      # inputs: GeneratorInputs
+    logits = D(out.image, pose_condition(inputs.tgt))
+"""
+from hogan.models.blocks import UNet, count_parameters, init_weights
+from hogan.models.config import (
+    DISCRIMINATOR_PRESETS,
+    GENERATOR_PRESETS,
+    SAMPLER_KINDS,
+    BackgroundStreamConfig,
+    DiscriminatorConfig,
+    FusionConfig,
+    GeneratorConfig,
+    HandStreamConfig,
+    ObjectStreamConfig,
+    SamplerConfig,
+    UNetConfig,
+)
+from hogan.models.discriminator import PatchDiscriminator
+from hogan.models.generator import (
+    GENERATORS,
+    FusionHeads,
+    Generator,
+    GeneratorOutput,
+    SingleStreamGenerator,
+    build_generator,
+    fuse,
+    register_generator,
+)
+from hogan.models.inputs import GeneratorInputs, PoseMaps, make_dummy_inputs, pose_condition, pose_condition_channels
+from hogan.models.sampler import (
+    SAMPLERS,
+    AttentionSampler,
+    BilinearSampler,
+    FeatureSampler,
+    NoSampler,
+    build_sampler,
+    register_sampler,
+)
+from hogan.models.spade import SPADE, AdaptiveNorm
+from hogan.models.streams import BackgroundStream, HandStream, HandStreamOutput, ObjectStream
+
+__all__ = [
+    "UNet", "count_parameters", "init_weights",
+    "DISCRIMINATOR_PRESETS", "GENERATOR_PRESETS", "SAMPLER_KINDS", "BackgroundStreamConfig",
+    "DiscriminatorConfig", "FusionConfig", "GeneratorConfig", "HandStreamConfig", "ObjectStreamConfig",
+    "SamplerConfig", "UNetConfig",
+    "PatchDiscriminator",
+    "GENERATORS", "FusionHeads", "Generator", "GeneratorOutput", "SingleStreamGenerator", "build_generator",
+    "fuse", "register_generator",
+    "GeneratorInputs", "PoseMaps", "make_dummy_inputs", "pose_condition", "pose_condition_channels",
+    "SAMPLERS", "AttentionSampler", "BilinearSampler", "FeatureSampler", "NoSampler", "build_sampler",
+    "register_sampler",
+    "SPADE", "AdaptiveNorm",
+    "BackgroundStream", "HandStream", "HandStreamOutput", "ObjectStream",
+]

@@ -1,0 +1,168 @@
+"""Convolutional building blocks shared by the streams (reference §4.1) and the weight init."""
+from __future__ import annotations
+
+from typing import List, Optional, Sequence, Tuple
+
+import torch
+import torch.nn as nn
+
+from hogan.models.config import UNetConfig
+from hogan.models.spade import AdaptiveNorm, InstanceNorm2d
+
+__all__ = ["init_weights", "count_parameters", "ResidualBlock", "DownBlock", "UpBlock", "UNet"]
+
+
+def init_weights(module: nn.Module, std: float = 0.02) -> nn.Module:
+    """N(0, std) on every Conv / ConvTranspose weight, zero bias (norm layers keep their defaults)."""
+    for m in module.modules():
+        if isinstance(m, (nn.Conv2d, nn.ConvTranspose2d)):
+            nn.init.normal_(m.weight, 0.0, std)
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
+    return module
+
+
+def count_parameters(module: nn.Module, trainable_only: bool = False) -> int:
+    """Number of parameters of ``module`` (shared parameters counted once)."""
+    return sum(p.numel() for p in module.parameters() if p.requires_grad or not trainable_only)
+
+
+class ResidualBlock(nn.Module):
+    """Pre-norm residual block at constant width: ``x + conv(relu(norm(conv(relu(norm(x))))))``.
+
+    With ``cond_channels > 0`` the two norms are SPADE (the official ``SPADEResidualBlock``:
+    norm -> ReLU -> conv, twice); without, affine InstanceNorm. Forward ``(x, cond)`` with ``x``
+    ``(B, C, h, w)``; ``cond`` is ignored when there is no SPADE.
+    """
+
+    def __init__(self, channels: int, cond_channels: int = 0, hidden: int = 128):
+        super().__init__()
+        self.norm1 = AdaptiveNorm(channels, cond_channels, hidden)
+        self.conv1 = nn.Conv2d(channels, channels, 3, padding=1)
+        self.norm2 = AdaptiveNorm(channels, cond_channels, hidden)
+        self.conv2 = nn.Conv2d(channels, channels, 3, padding=1)
+        self.act = nn.ReLU()
+
+    def forward(self, x: torch.Tensor, cond: Optional[torch.Tensor] = None) -> torch.Tensor:
+        h = self.conv1(self.act(self.norm1(x, cond)))
+        h = self.conv2(self.act(self.norm2(h, cond)))
+        return x + h
+
+
+class DownBlock(nn.Module):
+    """conv3x3 stride 2 (no bias: the norm removes it) -> SPADE or affine IN -> ReLU; halves h, w."""
+
+    def __init__(self, in_channels: int, out_channels: int, cond_channels: int = 0, hidden: int = 128):
+        super().__init__()
+        self.conv = nn.Conv2d(in_channels, out_channels, 3, stride=2, padding=1, bias=False)
+        self.norm = AdaptiveNorm(out_channels, cond_channels, hidden)
+        self.act = nn.ReLU()
+
+    def forward(self, x: torch.Tensor, cond: Optional[torch.Tensor] = None) -> torch.Tensor:
+        return self.act(self.norm(self.conv(x), cond))
+
+
+class UpBlock(nn.Module):
+    """ConvTranspose3x3 stride 2 -> IN -> ReLU, then (U-Net) concat with the skip and conv3x3 -> IN -> ReLU."""
+
+    def __init__(self, in_channels: int, out_channels: int, skip_channels: int = 0):
+        super().__init__()
+        self.up = nn.Sequential(
+            nn.ConvTranspose2d(in_channels, out_channels, 3, stride=2, padding=1, output_padding=1, bias=False),
+            InstanceNorm2d(out_channels, affine=True), nn.ReLU())
+        self.skip_channels = skip_channels
+        if skip_channels:
+            self.merge = nn.Sequential(
+                nn.Conv2d(out_channels + skip_channels, out_channels, 3, padding=1, bias=False),
+                InstanceNorm2d(out_channels, affine=True), nn.ReLU())
+
+    def forward(self, x: torch.Tensor, skip: Optional[torch.Tensor] = None) -> torch.Tensor:
+        x = self.up(x)
+        if self.skip_channels:
+            x = self.merge(torch.cat([x, skip], 1))
+        return x
+
+
+class UNet(nn.Module):
+    """Encoder (stem + ``n_down`` downsamplings) / residual bottleneck / decoder, per :class:`UNetConfig`.
+
+    The encoder is exposed stage by stage so that the hand stream can run two of them in lock-step
+    and edit the target's features between stages: stage ``i < n_down`` is the ``i``-th
+    downsampling (output at level ``i + 1``), stage ``n_down + j`` the ``j``-th residual block.
+
+    Forward:
+        x: ``(B, in_channels, H, W)`` float, H and W multiples of ``2**n_down``;
+        cond: ``(B, cond_channels, H', W')`` or None when ``cond_channels == 0``.
+        Returns ``(image, features)``: ``(B, out_channels, H, W)`` in [-1, 1] (tanh) and the last
+        decoder features ``(B, base_channels, H, W)``.
+    """
+
+    def __init__(self, config: UNetConfig):
+        super().__init__()
+        self.config = c = config
+        cc, hid = c.cond_channels, c.spade_hidden
+        k = c.edge_kernel
+        self.stem = nn.Sequential(nn.Conv2d(c.in_channels, c.base_channels, k, padding=k // 2, bias=False),
+                                  InstanceNorm2d(c.base_channels, affine=True), nn.ReLU())
+        self.downs = nn.ModuleList(
+            DownBlock(c.channels(l), c.channels(l + 1), cc, hid) for l in range(c.n_down))
+        width = c.channels(c.n_down)
+        self.res = nn.ModuleList(
+            ResidualBlock(width, cc if j < c.n_spade_res else 0, hid) for j in range(c.n_res))
+        self.ups = nn.ModuleList(
+            UpBlock(c.channels(l + 1), c.channels(l), c.channels(l) if c.skips else 0)
+            for l in reversed(range(c.n_down)))
+        self.head = nn.Sequential(nn.Conv2d(c.base_channels, c.out_channels, k, padding=k // 2), nn.Tanh())
+        init_weights(self)
+
+    @property
+    def num_stages(self) -> int:
+        return self.config.n_down + self.config.n_res
+
+    def stage_channels(self, i: int) -> int:
+        """Channels of the output of encoder stage ``i``."""
+        return self.config.channels(min(i + 1, self.config.n_down))
+
+    def stage_level(self, i: int) -> int:
+        """Resolution level (downsampling exponent) of the output of encoder stage ``i``."""
+        return min(i + 1, self.config.n_down)
+
+    def check_input(self, x: torch.Tensor, cond: Optional[torch.Tensor], name: str) -> None:
+        c = self.config
+        if x.dim() != 4 or x.shape[1] != c.in_channels:
+            raise ValueError(f"{name} must be (B, {c.in_channels}, H, W), got {tuple(x.shape)}")
+        f = 2 ** c.n_down
+        if x.shape[2] % f or x.shape[3] % f:
+            raise ValueError(f"{name}: H and W must be multiples of 2**n_down = {f}, got {tuple(x.shape[2:])}")
+        if c.cond_channels:
+            if cond is None or cond.dim() != 4 or cond.shape[0] != x.shape[0] or cond.shape[1] != c.cond_channels:
+                got = None if cond is None else tuple(cond.shape)
+                raise ValueError(f"{name} condition must be (B={x.shape[0]}, {c.cond_channels}, H, W), got {got}")
+
+    def encode_stem(self, x: torch.Tensor) -> torch.Tensor:
+        return self.stem(x)
+
+    def encode_stage(self, i: int, x: torch.Tensor, cond: Optional[torch.Tensor]) -> torch.Tensor:
+        n_down = self.config.n_down
+        if i < n_down:
+            return self.downs[i](x, cond)
+        return self.res[i - n_down](x, cond)
+
+    def decode(self, bottleneck: torch.Tensor, skips: Sequence[torch.Tensor]) -> torch.Tensor:
+        """Decoder from the bottleneck; ``skips[l]`` is the encoder output at level ``l < n_down``."""
+        x = bottleneck
+        for k, up in enumerate(self.ups):
+            level = self.config.n_down - 1 - k
+            x = up(x, skips[level] if self.config.skips else None)
+        return x
+
+    def forward(self, x: torch.Tensor, cond: Optional[torch.Tensor] = None) -> Tuple[torch.Tensor, torch.Tensor]:
+        self.check_input(x, cond, type(self).__name__ + " input")
+        h = self.encode_stem(x)
+        skips: List[torch.Tensor] = [h]
+        for i in range(self.num_stages):
+            h = self.encode_stage(i, h, cond)
+            if i < self.config.n_down - 1:
+                skips.append(h)
+        features = self.decode(h, skips)
+        return self.head(features), features

@@ -1,0 +1,441 @@
+"""Typed configurations of the generator streams and the discriminator, and the width presets.
+
+Every network takes its own small frozen dataclass. :class:`GeneratorConfig` is the one a run
+sets (from YAML / CLI through :meth:`GeneratorConfig.from_dict`); it derives the per-stream
+configs (:meth:`GeneratorConfig.background_stream`, :meth:`~GeneratorConfig.object_stream`,
+:meth:`~GeneratorConfig.hand_stream`, :meth:`~GeneratorConfig.fusion`,
+:meth:`~GeneratorConfig.single_stream`), so the streams never see a
+global options object.
+
+Presets (``GENERATOR_PRESETS`` / ``DISCRIMINATOR_PRESETS``):
+
+- ``paper``: the official layout (reference §4.3, §5.1): base width 64, three stride-2
+  downsamplings to 512 channels, six bottleneck residual blocks (the first three with SPADE),
+  nine feature samplers (after each downsampling and each residual block), SPADE hidden width
+  128; PatchGAN with ndf 64, four stride-2 and one stride-1 layer. 183.4 M generator and
+  7.0 M discriminator parameters (official: 183.5 M and 6.98 M; ``benchmarks/bench_models.py``
+  prints the exact counts).
+- ``cpu``: the same topology, narrow, for training on a small CPU at 128x128: base width 8 up
+  to 64 channels, two bottleneck blocks (one with SPADE), 3x3 stem / output / mask convs, SPADE
+  and attention hidden width 16; PatchGAN with ndf 8 and three stride-2 layers. About 1.3 M
+  generator parameters; one full training step at 128x128, batch 4, takes about half a second
+  on two otherwise idle cores (see the benchmark).
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Dict, Mapping
+
+__all__ = [
+    "SAMPLER_KINDS",
+    "UNetConfig",
+    "BackgroundStreamConfig",
+    "ObjectStreamConfig",
+    "SamplerConfig",
+    "HandStreamConfig",
+    "FusionConfig",
+    "GeneratorConfig",
+    "DiscriminatorConfig",
+    "GENERATOR_PRESETS",
+    "DISCRIMINATOR_PRESETS",
+    "config_from_dict",
+]
+
+SAMPLER_KINDS = ("none", "bilinear", "attention")
+
+
+def _check_positive(obj, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"{type(obj).__name__}.{name} must be a positive int, got {value!r}")
+
+
+def _check_non_negative(obj, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+            raise ValueError(f"{type(obj).__name__}.{name} must be a non-negative int, got {value!r}")
+
+
+def config_from_dict(cls, values: Mapping[str, Any]):
+    """Build the dataclass ``cls`` from a mapping; unknown keys are an error listing the valid ones."""
+    if not isinstance(values, Mapping):
+        raise TypeError(f"{cls.__name__} values must be a mapping, got {type(values).__name__}")
+    valid = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(values) - set(valid))
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} keys {unknown}; valid keys are {valid}")
+    return cls(**dict(values))
+
+
+@dataclass(frozen=True)
+class UNetConfig:
+    """An encoder / residual bottleneck / decoder network, optionally SPADE-modulated.
+
+    Channel width at level ``l`` (resolution ``H / 2**l``) is ``min(base_channels * 2**l,
+    max_channels)``. The encoder is a 7x7 stem at level 0 then ``n_down`` stride-2 blocks; the
+    bottleneck is ``n_res`` residual blocks, the first ``n_spade_res`` of them SPADE blocks; the
+    decoder mirrors the encoder with transposed convolutions and, when ``skips`` is true, a
+    concatenation with the same-level encoder output followed by a 3x3 conv (the U-Net form).
+
+    Attributes:
+        in_channels: input image channels.
+        out_channels: output image channels (tanh).
+        cond_channels: SPADE condition channels; 0 means no SPADE at all (plain affine
+            InstanceNorm everywhere), which is how the topology ablations switch SPADE off.
+        base_channels, max_channels, n_down, n_res, n_spade_res: see above.
+        spade_hidden: width of SPADE's shared condition conv.
+        skips: U-Net skip connections (False gives the ResNet encoder-decoder of the background).
+        edge_kernel: odd kernel of the full-resolution stem and output convs (7 officially).
+    """
+
+    in_channels: int = 3
+    out_channels: int = 3
+    cond_channels: int = 0
+    base_channels: int = 64
+    max_channels: int = 512
+    n_down: int = 3
+    n_res: int = 6
+    n_spade_res: int = 3
+    spade_hidden: int = 128
+    skips: bool = True
+    edge_kernel: int = 7
+
+    def __post_init__(self):
+        _check_positive(self, "in_channels", "out_channels", "base_channels", "max_channels",
+                        "spade_hidden", "edge_kernel")
+        if self.edge_kernel % 2 != 1:
+            raise ValueError(f"UNetConfig.edge_kernel must be odd, got {self.edge_kernel}")
+        _check_non_negative(self, "cond_channels", "n_down", "n_res", "n_spade_res")
+        if self.n_spade_res > self.n_res:
+            raise ValueError(f"UNetConfig.n_spade_res ({self.n_spade_res}) must be <= n_res ({self.n_res})")
+        if self.max_channels < self.base_channels:
+            raise ValueError("UNetConfig.max_channels must be >= base_channels")
+
+    def channels(self, level: int) -> int:
+        """Feature channels at encoder level ``level`` (0 = full resolution)."""
+        return min(self.base_channels * 2 ** level, self.max_channels)
+
+
+@dataclass(frozen=True)
+class BackgroundStreamConfig:
+    """Background inpainting stream: ResNet encoder-decoder on ``(src_image * bg_mask, bg_mask)``.
+
+    Fields as in :class:`UNetConfig` (no SPADE, no skips).
+    """
+
+    base_channels: int = 64
+    max_channels: int = 512
+    n_down: int = 3
+    n_res: int = 6
+    edge_kernel: int = 7
+
+    def __post_init__(self):
+        _check_positive(self, "base_channels", "max_channels")
+        _check_non_negative(self, "n_down", "n_res")
+
+    def unet(self) -> UNetConfig:
+        return UNetConfig(in_channels=4, out_channels=3, cond_channels=0,
+                          base_channels=self.base_channels, max_channels=self.max_channels,
+                          n_down=self.n_down, n_res=self.n_res, n_spade_res=0, skips=False,
+                          edge_kernel=self.edge_kernel)
+
+
+@dataclass(frozen=True)
+class ObjectStreamConfig:
+    """Object stream: SPADE U-Net on the coarse object rendering, modulated by the object topology.
+
+    ``use_topology=False`` is the "no object topology" ablation: no SPADE layers, plain norm.
+    ``topo_channels`` is the channel count of ``PoseMaps.topo_obj``; the other fields as in
+    :class:`UNetConfig`.
+    """
+
+    topo_channels: int = 3
+    use_topology: bool = True
+    base_channels: int = 64
+    max_channels: int = 512
+    n_down: int = 3
+    n_res: int = 6
+    n_spade_res: int = 3
+    spade_hidden: int = 128
+    edge_kernel: int = 7
+
+    def __post_init__(self):
+        _check_positive(self, "topo_channels", "base_channels", "max_channels", "spade_hidden")
+        _check_non_negative(self, "n_down", "n_res", "n_spade_res")
+
+    def unet(self) -> UNetConfig:
+        return UNetConfig(in_channels=3, out_channels=3,
+                          cond_channels=self.topo_channels if self.use_topology else 0,
+                          base_channels=self.base_channels, max_channels=self.max_channels,
+                          n_down=self.n_down, n_res=self.n_res,
+                          n_spade_res=self.n_spade_res if self.use_topology else 0,
+                          spade_hidden=self.spade_hidden, skips=True, edge_kernel=self.edge_kernel)
+
+
+@dataclass(frozen=True)
+class SamplerConfig:
+    """A feature sampler moving source-branch features to the target along the flow.
+
+    Attributes:
+        kind: ``"attention"`` (learned softmax over a ``kernel_size`` x ``kernel_size`` window
+            around the flowed location), ``"bilinear"`` (plain flow warp) or ``"none"``.
+        kernel_size: odd window size of the attention sampler.
+        hidden: width of the attention sampler's logit network.
+    """
+
+    kind: str = "attention"
+    kernel_size: int = 5
+    hidden: int = 128
+
+    def __post_init__(self):
+        if self.kind not in SAMPLER_KINDS:
+            raise ValueError(f"SamplerConfig.kind must be one of {SAMPLER_KINDS}, got {self.kind!r}")
+        _check_positive(self, "kernel_size", "hidden")
+        if self.kernel_size % 2 != 1:
+            raise ValueError(f"SamplerConfig.kernel_size must be odd, got {self.kernel_size}")
+
+
+@dataclass(frozen=True)
+class HandStreamConfig:
+    """Hand stream: target and source SPADE U-Nets (separate weights) plus feature samplers.
+
+    A sampler sits after each of the ``n_down`` encoder downsamplings and after each of the
+    ``n_res`` bottleneck blocks (``n_down + n_res`` samplers; 9 in the paper layout).
+    ``use_topology=False`` is the "no hand topology" ablation (no SPADE in either branch).
+    ``topo_channels`` is the channel count of ``PoseMaps.topo_hand``; ``sampler`` configures every
+    sampler; the other fields as in :class:`UNetConfig`.
+    """
+
+    topo_channels: int = 3
+    use_topology: bool = True
+    base_channels: int = 64
+    max_channels: int = 512
+    n_down: int = 3
+    n_res: int = 6
+    n_spade_res: int = 3
+    spade_hidden: int = 128
+    sampler: SamplerConfig = field(default_factory=SamplerConfig)
+    edge_kernel: int = 7
+
+    def __post_init__(self):
+        _check_positive(self, "topo_channels", "base_channels", "max_channels", "spade_hidden")
+        _check_non_negative(self, "n_down", "n_res", "n_spade_res")
+        if not isinstance(self.sampler, SamplerConfig):
+            raise TypeError(f"HandStreamConfig.sampler must be a SamplerConfig, got {type(self.sampler).__name__}")
+
+    def unet(self) -> UNetConfig:
+        return UNetConfig(in_channels=3, out_channels=3,
+                          cond_channels=self.topo_channels if self.use_topology else 0,
+                          base_channels=self.base_channels, max_channels=self.max_channels,
+                          n_down=self.n_down, n_res=self.n_res,
+                          n_spade_res=self.n_spade_res if self.use_topology else 0,
+                          spade_hidden=self.spade_hidden, skips=True, edge_kernel=self.edge_kernel)
+
+
+@dataclass(frozen=True)
+class FusionConfig:
+    """Fusion heads: ``M_h`` from the hand stream's last features, ``M_f`` from all three streams'.
+
+    Attributes:
+        hand_channels, object_channels, background_channels: last-layer feature widths.
+        kernel_size: odd kernel of the two mask convolutions (7 in the official code).
+    """
+
+    hand_channels: int = 64
+    object_channels: int = 64
+    background_channels: int = 64
+    kernel_size: int = 7
+
+    def __post_init__(self):
+        _check_positive(self, "hand_channels", "object_channels", "background_channels", "kernel_size")
+        if self.kernel_size % 2 != 1:
+            raise ValueError(f"FusionConfig.kernel_size must be odd, got {self.kernel_size}")
+
+
+@dataclass(frozen=True)
+class GeneratorConfig:
+    """The whole generator: widths, input channels and the ablation switches of paper §4.4.
+
+    Attributes:
+        base_channels, max_channels, n_down, n_res, n_spade_res, spade_hidden: shared by all
+            streams (see :class:`UNetConfig`).
+        hand_topo_channels, obj_topo_channels: channels of ``PoseMaps.topo_hand`` / ``topo_obj``.
+        hand_topology, object_topology: SPADE on the hand / object topology (off = plain norm,
+            the topology maps are not read).
+        sampler: ``"attention"`` | ``"bilinear"`` | ``"none"`` (paper Table 4).
+        sampler_kernel, sampler_hidden: attention sampler window and logit-net width.
+        split_and_combine: three streams + fusion (True) or the single-stream U-Net baseline of
+            paper Table 5 (False).
+        single_stream_width_mult: width multiplier of the single-stream U-Net, chosen so that its
+            parameter count is comparable to the split generator's (within ~10% for both presets).
+        fusion_kernel: kernel of the two mask convolutions.
+        edge_kernel: kernel of every stream's full-resolution stem and output conv.
+    """
+
+    base_channels: int = 64
+    max_channels: int = 512
+    n_down: int = 3
+    n_res: int = 6
+    n_spade_res: int = 3
+    spade_hidden: int = 128
+    hand_topo_channels: int = 3
+    obj_topo_channels: int = 3
+    hand_topology: bool = True
+    object_topology: bool = True
+    sampler: str = "attention"
+    sampler_kernel: int = 5
+    sampler_hidden: int = 128
+    split_and_combine: bool = True
+    single_stream_width_mult: float = 2.3
+    fusion_kernel: int = 7
+    edge_kernel: int = 7
+
+    def __post_init__(self):
+        _check_positive(self, "base_channels", "max_channels", "spade_hidden", "hand_topo_channels",
+                        "obj_topo_channels", "sampler_kernel", "sampler_hidden", "fusion_kernel",
+                        "edge_kernel")
+        _check_non_negative(self, "n_down", "n_res", "n_spade_res")
+        if self.sampler not in SAMPLER_KINDS:
+            raise ValueError(f"GeneratorConfig.sampler must be one of {SAMPLER_KINDS}, got {self.sampler!r}")
+        if not self.single_stream_width_mult > 0:
+            raise ValueError("GeneratorConfig.single_stream_width_mult must be > 0")
+        # Build the derived configs once so that inconsistent combinations fail at construction.
+        self.background_stream()
+        self.object_stream()
+        self.hand_stream()
+        self.fusion()
+
+    @property
+    def variant(self) -> str:
+        """Registry name of the generator this config builds."""
+        return "hogan" if self.split_and_combine else "single_stream"
+
+    @property
+    def downsample_factor(self) -> int:
+        """Image height and width must be multiples of this."""
+        return 2 ** self.n_down
+
+    def _widths(self) -> Dict[str, Any]:
+        return dict(base_channels=self.base_channels, max_channels=self.max_channels, n_down=self.n_down,
+                    n_res=self.n_res, edge_kernel=self.edge_kernel)
+
+    def background_stream(self) -> BackgroundStreamConfig:
+        return BackgroundStreamConfig(**self._widths())
+
+    def object_stream(self) -> ObjectStreamConfig:
+        return ObjectStreamConfig(topo_channels=self.obj_topo_channels, use_topology=self.object_topology,
+                                  n_spade_res=self.n_spade_res, spade_hidden=self.spade_hidden, **self._widths())
+
+    def hand_stream(self) -> HandStreamConfig:
+        return HandStreamConfig(topo_channels=self.hand_topo_channels, use_topology=self.hand_topology,
+                                n_spade_res=self.n_spade_res, spade_hidden=self.spade_hidden,
+                                sampler=SamplerConfig(self.sampler, self.sampler_kernel, self.sampler_hidden),
+                                **self._widths())
+
+    def fusion(self) -> FusionConfig:
+        return FusionConfig(hand_channels=self.base_channels, object_channels=self.base_channels,
+                            background_channels=self.base_channels, kernel_size=self.fusion_kernel)
+
+    def single_stream(self) -> UNetConfig:
+        """The single-stream baseline: a plain U-Net on all inputs concatenated (see generator.py)."""
+        in_channels = 3 + 1 + 3 + self.hand_topo_channels + self.obj_topo_channels + 2
+        base = max(1, round(self.base_channels * self.single_stream_width_mult))
+        top = max(base, round(self.max_channels * self.single_stream_width_mult))
+        return UNetConfig(in_channels=in_channels, out_channels=3, cond_channels=0, base_channels=base,
+                          max_channels=top, n_down=self.n_down, n_res=self.n_res, n_spade_res=0,
+                          skips=True, edge_kernel=self.edge_kernel)
+
+    @classmethod
+    def preset(cls, name: str, **overrides) -> "GeneratorConfig":
+        """The named width preset (``"paper"`` or ``"cpu"``) with field overrides."""
+        if name not in GENERATOR_PRESETS:
+            raise ValueError(f"unknown generator preset {name!r}; choose from {sorted(GENERATOR_PRESETS)}")
+        values = dict(GENERATOR_PRESETS[name])
+        values.update(overrides)
+        return config_from_dict(cls, values)
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> "GeneratorConfig":
+        """From a mapping; a ``preset`` key selects the starting preset. Unknown keys are errors."""
+        values = dict(values)
+        preset = values.pop("preset", None)
+        if preset is not None:
+            return cls.preset(preset, **values)
+        return config_from_dict(cls, values)
+
+    def to_dict(self) -> Dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class DiscriminatorConfig:
+    """Conditional PatchGAN (reference §5.1).
+
+    ``n_down`` conv4x4 stride-2 layers (the first without norm) then ``n_extra`` conv4x4 stride-1
+    layers, each with InstanceNorm (no affine) and LeakyReLU(0.2), then a conv4x4 stride-1 to one
+    logit channel; all with padding 1. Widths ``min(base_channels * 2**i, max_channels)``.
+
+    Attributes:
+        image_channels: channels of the judged image (3).
+        cond_channels: channels of the pose condition (see ``inputs.pose_condition``:
+            ``topo_hand + topo_obj + 2`` masks; 3 + 3 + 2 = 8 by default).
+    """
+
+    image_channels: int = 3
+    cond_channels: int = 8
+    base_channels: int = 64
+    max_channels: int = 512
+    n_down: int = 4
+    n_extra: int = 1
+
+    def __post_init__(self):
+        _check_positive(self, "image_channels", "base_channels", "max_channels", "n_down")
+        _check_non_negative(self, "cond_channels", "n_extra")
+
+    @property
+    def min_size(self) -> int:
+        """Smallest input side giving at least a 1x1 logit map."""
+        size = 1
+        for _ in range(self.n_extra + 1):  # stride-1 k4 p1 layers shrink by one pixel each
+            size += 1
+        for _ in range(self.n_down):
+            size *= 2
+        return size
+
+    @classmethod
+    def preset(cls, name: str, **overrides) -> "DiscriminatorConfig":
+        """The named width preset (``"paper"`` or ``"cpu"``) with field overrides."""
+        if name not in DISCRIMINATOR_PRESETS:
+            raise ValueError(f"unknown discriminator preset {name!r}; choose from {sorted(DISCRIMINATOR_PRESETS)}")
+        values = dict(DISCRIMINATOR_PRESETS[name])
+        values.update(overrides)
+        return config_from_dict(cls, values)
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> "DiscriminatorConfig":
+        values = dict(values)
+        preset = values.pop("preset", None)
+        if preset is not None:
+            return cls.preset(preset, **values)
+        return config_from_dict(cls, values)
+
+    def to_dict(self) -> Dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+GENERATOR_PRESETS: Dict[str, Dict[str, Any]] = {
+    "paper": dict(base_channels=64, max_channels=512, n_down=3, n_res=6, n_spade_res=3,
+                  spade_hidden=128, sampler_kernel=5, sampler_hidden=128, fusion_kernel=7, edge_kernel=7,
+                  single_stream_width_mult=2.3),
+    "cpu": dict(base_channels=8, max_channels=64, n_down=3, n_res=2, n_spade_res=1,
+                spade_hidden=16, sampler_kernel=5, sampler_hidden=16, fusion_kernel=3, edge_kernel=3,
+                single_stream_width_mult=2.4),
+}
+
+DISCRIMINATOR_PRESETS: Dict[str, Dict[str, Any]] = {
+    "paper": dict(base_channels=64, max_channels=512, n_down=4, n_extra=1),
+    "cpu": dict(base_channels=8, max_channels=64, n_down=3, n_extra=1),
+}

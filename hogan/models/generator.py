@@ -1,0 +1,190 @@
+"""The HOGAN generator (paper Fig. 2, Eq. 7), its single-stream baseline, and the variant registry.
+
+``build_generator(config)`` returns ``GENERATORS[config.variant](config)``:
+
+- ``"hogan"`` (:class:`Generator`): background, object and hand streams, fused by two learned
+  masks. The source reconstruction reuses the streams with the source pose maps: the object
+  stream on the source rendering, the hand stream's source branch (which sees the real source
+  hand, so it needs no transfer: the source<-source flow is zero) and the same background.
+- ``"single_stream"`` (:class:`SingleStreamGenerator`): the paper's "without S&C" baseline
+  (Table 5), one plain U-Net on every input concatenated, about as many parameters.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Dict, Optional, Type
+
+import torch
+import torch.nn as nn
+
+from hogan.models.blocks import UNet, init_weights
+from hogan.models.config import FusionConfig, GeneratorConfig
+from hogan.models.inputs import GeneratorInputs
+from hogan.models.streams import BackgroundStream, HandStream, ObjectStream
+
+__all__ = ["GENERATORS", "register_generator", "build_generator", "fuse", "FusionHeads",
+           "GeneratorOutput", "Generator", "SingleStreamGenerator"]
+
+GENERATORS: Dict[str, Type[nn.Module]] = {}
+
+
+def register_generator(name: str) -> Callable[[type], type]:
+    """Class decorator adding a generator class (constructor ``cls(config: GeneratorConfig)``)."""
+    def deco(cls):
+        if name in GENERATORS:
+            raise ValueError(f"generator {name!r} already registered")
+        GENERATORS[name] = cls
+        cls.variant = name
+        return cls
+    return deco
+
+
+def build_generator(config: GeneratorConfig) -> nn.Module:
+    """The generator variant selected by ``config`` (``config.variant``)."""
+    if not isinstance(config, GeneratorConfig):
+        raise TypeError(f"build_generator expects a GeneratorConfig, got {type(config).__name__}")
+    return GENERATORS[config.variant](config)
+
+
+def fuse(I_h: torch.Tensor, I_o: torch.Tensor, I_b: torch.Tensor, M_h: torch.Tensor,
+         M_f: torch.Tensor) -> torch.Tensor:
+    """Paper Eq. 7: ``I = (I_h * M_h + I_o * (1 - M_h)) * M_f + I_b * (1 - M_f)``.
+
+    ``M_h`` is the visible-hand mask and ``M_f`` the hand-object foreground mask, both
+    ``(B, 1, H, W)`` in [0, 1] (1 = hand / foreground; the official code uses the complements).
+    Images ``(B, 3, H, W)``. Broadcasting follows torch rules.
+    """
+    return (I_h * M_h + I_o * (1 - M_h)) * M_f + I_b * (1 - M_f)
+
+
+class FusionHeads(nn.Module):
+    """The two mask convolutions: ``M_h = sigmoid(conv(f_h))``, ``M_f = sigmoid(conv([f_h, f_o, f_b]))``.
+
+    Forward: last-layer features of the hand, object and background streams, ``(B, C_*, H, W)``.
+    Returns ``(M_h, M_f)``, each ``(B, 1, H, W)`` in (0, 1).
+    """
+
+    def __init__(self, config: FusionConfig = FusionConfig()):
+        super().__init__()
+        self.config = c = config
+        pad = c.kernel_size // 2
+        self.hand = nn.Conv2d(c.hand_channels, 1, c.kernel_size, padding=pad)
+        self.foreground = nn.Conv2d(c.hand_channels + c.object_channels + c.background_channels, 1,
+                                    c.kernel_size, padding=pad)
+        init_weights(self)
+
+    def forward(self, f_h: torch.Tensor, f_o: torch.Tensor, f_b: torch.Tensor):
+        m_h = torch.sigmoid(self.hand(f_h))
+        m_f = torch.sigmoid(self.foreground(torch.cat([f_h, f_o, f_b], 1)))
+        return m_h, m_f
+
+
+@dataclass(frozen=True)
+class GeneratorOutput:
+    """Generator results. Images ``(B, 3, H, W)`` in [-1, 1], masks ``(B, 1, H, W)`` in (0, 1).
+
+    Attributes:
+        image: fused target image (Eq. 7). image_src: fused source reconstruction.
+        I_h, I_o, I_b, M_h, M_f: target stream images and fusion masks;
+        I_h_src, I_o_src, I_b_src, M_h_src, M_f_src: the same for the source reconstruction
+        (``I_b_src`` is ``I_b``: one background serves both poses).
+        The single-stream baseline has no streams: these are then None.
+    """
+
+    image: torch.Tensor
+    image_src: torch.Tensor
+    I_h: Optional[torch.Tensor] = None
+    I_o: Optional[torch.Tensor] = None
+    I_b: Optional[torch.Tensor] = None
+    M_h: Optional[torch.Tensor] = None
+    M_f: Optional[torch.Tensor] = None
+    I_h_src: Optional[torch.Tensor] = None
+    I_o_src: Optional[torch.Tensor] = None
+    I_b_src: Optional[torch.Tensor] = None
+    M_h_src: Optional[torch.Tensor] = None
+    M_f_src: Optional[torch.Tensor] = None
+
+    @property
+    def has_masks(self) -> bool:
+        return self.M_h is not None
+
+
+def _check_inputs(inputs: GeneratorInputs, config: GeneratorConfig) -> None:
+    if not isinstance(inputs, GeneratorInputs):
+        raise TypeError(f"generator expects GeneratorInputs, got {type(inputs).__name__}")
+    _, h, w = inputs.shape
+    f = config.downsample_factor
+    if h % f or w % f:
+        raise ValueError(f"image size {h}x{w} must be a multiple of 2**n_down = {f}")
+    for name, want in (("topo_hand", config.hand_topo_channels), ("topo_obj", config.obj_topo_channels)):
+        got = getattr(inputs.tgt, name).shape[1]
+        if got != want:
+            raise ValueError(f"inputs.tgt.{name} has {got} channels, the generator config expects {want} "
+                             f"({'hand' if name == 'topo_hand' else 'obj'}_topo_channels)")
+
+
+@register_generator("hogan")
+class Generator(nn.Module):
+    """HOGAN's split-and-combine generator.
+
+    ``forward(inputs: GeneratorInputs) -> GeneratorOutput``. Topology maps enter only through SPADE
+    (and are ignored where the config switches topology off); the sampler follows ``config.sampler``.
+    """
+
+    def __init__(self, config: GeneratorConfig = GeneratorConfig()):
+        super().__init__()
+        self.config = config
+        self.background = BackgroundStream(config.background_stream())
+        self.object = ObjectStream(config.object_stream())
+        self.hand = HandStream(config.hand_stream())
+        self.fusion = FusionHeads(config.fusion())
+
+    def forward(self, inputs: GeneratorInputs) -> GeneratorOutput:
+        _check_inputs(inputs, self.config)
+        src, tgt = inputs.src, inputs.tgt
+        b = inputs.shape[0]
+        I_b, f_b = self.background(inputs.src_image, inputs.bg_mask)
+        # Source and target object passes share weights and InstanceNorm is per sample, so one
+        # pass on the stacked batch gives exactly the two separate results.
+        topo_obj = torch.cat([tgt.topo_obj, src.topo_obj]) if self.config.object_topology else None
+        I_o_all, f_o_all = self.object(torch.cat([tgt.coarse, src.coarse]),
+                                       torch.cat([tgt.mask_obj, src.mask_obj]), topo_obj)
+        I_o, I_o_src = I_o_all[:b], I_o_all[b:]
+        f_o, f_o_src = f_o_all[:b], f_o_all[b:]
+        hand = self.hand(inputs.src_image, src.mask_hand, src.topo_hand, tgt.coarse, tgt.mask_hand,
+                         tgt.topo_hand, tgt.flow, tgt.flow_valid)
+        M_h, M_f = self.fusion(hand.features, f_o, f_b)
+        M_h_src, M_f_src = self.fusion(hand.features_src, f_o_src, f_b)
+        return GeneratorOutput(
+            image=fuse(hand.image, I_o, I_b, M_h, M_f),
+            image_src=fuse(hand.image_src, I_o_src, I_b, M_h_src, M_f_src),
+            I_h=hand.image, I_o=I_o, I_b=I_b, M_h=M_h, M_f=M_f,
+            I_h_src=hand.image_src, I_o_src=I_o_src, I_b_src=I_b, M_h_src=M_h_src, M_f_src=M_f_src)
+
+
+def single_stream_input(inputs: GeneratorInputs, maps) -> torch.Tensor:
+    """``cat(src_image * bg_mask, bg_mask, coarse, topo_hand, topo_obj, mask_hand, mask_obj)`` for one pose."""
+    return torch.cat([inputs.src_image * inputs.bg_mask, inputs.bg_mask, maps.coarse, maps.topo_hand,
+                      maps.topo_obj, maps.mask_hand, maps.mask_obj], 1)
+
+
+@register_generator("single_stream")
+class SingleStreamGenerator(nn.Module):
+    """The "without split-and-combine" baseline: one plain U-Net on all inputs of one pose.
+
+    The width is ``config.single_stream_width_mult`` times the streams' width, so its parameter
+    count is comparable to :class:`Generator`'s. It reconstructs the source from the source pose
+    maps with the same weights. ``forward(inputs) -> GeneratorOutput`` with no stream fields.
+    """
+
+    def __init__(self, config: GeneratorConfig = GeneratorConfig(split_and_combine=False)):
+        super().__init__()
+        self.config = config
+        self.net = UNet(config.single_stream())
+
+    def forward(self, inputs: GeneratorInputs) -> GeneratorOutput:
+        _check_inputs(inputs, self.config)
+        b = inputs.shape[0]
+        x = torch.cat([single_stream_input(inputs, inputs.tgt), single_stream_input(inputs, inputs.src)])
+        images, _ = self.net(x)
+        return GeneratorOutput(image=images[:b], image_src=images[b:])

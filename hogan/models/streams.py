@@ -1,0 +1,157 @@
+"""The three generator streams (paper Fig. 2): background, object and hand.
+
+Each stream is its own module built from its own config. Inputs are plain tensors at the full
+image resolution ``H x W`` (multiples of ``2**n_down``); images are in [-1, 1].
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import List, Optional, Tuple
+
+import torch
+import torch.nn as nn
+
+from hogan.models.blocks import UNet
+from hogan.models.config import BackgroundStreamConfig, HandStreamConfig, ObjectStreamConfig
+from hogan.models.sampler import build_sampler
+from hogan.utils.checks import check_tensor
+
+__all__ = ["BackgroundStream", "ObjectStream", "HandStream", "HandStreamOutput"]
+
+
+class BackgroundStream(nn.Module):
+    """Inpaints the known background into a full background image ``I_b``.
+
+    ResNet encoder / residual blocks / decoder without skips and without SPADE (reference §4.2).
+
+    Forward:
+        src_image: ``(B, 3, H, W)`` in [-1, 1]; bg_mask: ``(B, 1, H, W)`` in {0, 1}, 1 where the
+        background is known. The network sees ``cat(src_image * bg_mask, bg_mask)``.
+        Returns ``(I_b, features)``: ``(B, 3, H, W)`` in [-1, 1] and ``(B, base, H, W)``.
+    """
+
+    def __init__(self, config: BackgroundStreamConfig = BackgroundStreamConfig()):
+        super().__init__()
+        self.config = config
+        self.net = UNet(config.unet())
+
+    @property
+    def out_features(self) -> int:
+        return self.config.base_channels
+
+    def forward(self, src_image: torch.Tensor, bg_mask: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
+        dims = check_tensor(src_image, "src_image", ("B", 3, "H", "W"), "float")
+        check_tensor(bg_mask, "bg_mask", ("B", 1, "H", "W"), "float", dims)
+        return self.net(torch.cat([src_image * bg_mask, bg_mask], 1))
+
+
+class ObjectStream(nn.Module):
+    """Refines the coarse object rendering into ``I_o``; a SPADE U-Net on the object topology.
+
+    With ``config.use_topology`` off the U-Net has no SPADE layer and ``topo_obj`` is not read.
+
+    Forward:
+        coarse: ``(B, 3, H, W)`` in [-1, 1]; mask_obj: ``(B, 1, H, W)`` in {0, 1};
+        topo_obj: ``(B, Co, H, W)``. The network sees ``coarse * mask_obj``.
+        Returns ``(I_o, features)``: ``(B, 3, H, W)`` in [-1, 1] and ``(B, base, H, W)``.
+    """
+
+    def __init__(self, config: ObjectStreamConfig = ObjectStreamConfig()):
+        super().__init__()
+        self.config = config
+        self.net = UNet(config.unet())
+
+    @property
+    def out_features(self) -> int:
+        return self.config.base_channels
+
+    def forward(self, coarse: torch.Tensor, mask_obj: torch.Tensor,
+                topo_obj: Optional[torch.Tensor]) -> Tuple[torch.Tensor, torch.Tensor]:
+        dims = check_tensor(coarse, "coarse", ("B", 3, "H", "W"), "float")
+        check_tensor(mask_obj, "mask_obj", ("B", 1, "H", "W"), "float", dims)
+        cond = None
+        if self.config.use_topology:
+            check_tensor(topo_obj, "topo_obj", ("B", self.config.topo_channels, "H", "W"), "float", dims)
+            cond = topo_obj
+        return self.net(coarse * mask_obj, cond)
+
+
+@dataclass(frozen=True)
+class HandStreamOutput:
+    """Hand stream results; images ``(B, 3, H, W)`` in [-1, 1], features ``(B, base, H, W)``."""
+
+    image: torch.Tensor
+    features: torch.Tensor
+    image_src: torch.Tensor
+    features_src: torch.Tensor
+
+
+class HandStream(nn.Module):
+    """Target hand refinement with source-feature transfer (paper §3.2, reference §4.2).
+
+    Two U-Nets of the same design with separate weights run in lock-step:
+
+    - the *source branch* reconstructs the source hand from ``src_image * src_mask_hand``,
+      modulated by ``src_topo_hand``;
+    - the *target branch* refines ``tgt_coarse * tgt_mask_hand``, modulated by ``tgt_topo_hand``.
+
+    After every encoder stage except the full-resolution stem (each downsampling and each
+    bottleneck residual block) a sampler moves the source features to the target grid along
+    ``flow`` and adds them to the target features where ``flow_valid``. The target decoder's skips
+    are the updated target features.
+
+    Forward args (all ``(B, C, H, W)``):
+        src_image: 3 ch in [-1, 1]; src_mask_hand: 1 ch {0, 1}; src_topo_hand: Ch ch;
+        tgt_coarse: 3 ch in [-1, 1]; tgt_mask_hand: 1 ch {0, 1}; tgt_topo_hand: Ch ch;
+        flow: 2 ch source<-target pixel flow (full resolution); flow_valid: 1 ch {0, 1}.
+        The topology maps are not read when ``config.use_topology`` is off (may be None).
+    Returns :class:`HandStreamOutput`.
+    """
+
+    def __init__(self, config: HandStreamConfig = HandStreamConfig()):
+        super().__init__()
+        self.config = config
+        unet = config.unet()
+        self.target_net = UNet(unet)
+        self.source_net = UNet(unet)
+        self.samplers = nn.ModuleList(
+            build_sampler(config.sampler, self.target_net.stage_channels(i))
+            for i in range(self.target_net.num_stages))
+
+    @property
+    def out_features(self) -> int:
+        return self.config.base_channels
+
+    def forward(self, src_image, src_mask_hand, src_topo_hand, tgt_coarse, tgt_mask_hand, tgt_topo_hand,
+                flow, flow_valid) -> HandStreamOutput:
+        dims = check_tensor(src_image, "src_image", ("B", 3, "H", "W"), "float")
+        check_tensor(src_mask_hand, "src_mask_hand", ("B", 1, "H", "W"), "float", dims)
+        check_tensor(tgt_coarse, "tgt_coarse", ("B", 3, "H", "W"), "float", dims)
+        check_tensor(tgt_mask_hand, "tgt_mask_hand", ("B", 1, "H", "W"), "float", dims)
+        check_tensor(flow, "flow", ("B", 2, "H", "W"), "float", dims)
+        check_tensor(flow_valid, "flow_valid", ("B", 1, "H", "W"), "float", dims)
+        cond_s = cond_t = None
+        if self.config.use_topology:
+            shape = ("B", self.config.topo_channels, "H", "W")
+            cond_s = src_topo_hand
+            cond_t = tgt_topo_hand
+            check_tensor(cond_s, "src_topo_hand", shape, "float", dims)
+            check_tensor(cond_t, "tgt_topo_hand", shape, "float", dims)
+        x_s = src_image * src_mask_hand
+        x_t = tgt_coarse * tgt_mask_hand
+        self.source_net.check_input(x_s, cond_s, "hand source input")
+
+        n_down = self.config.n_down
+        h_s, h_t = self.source_net.encode_stem(x_s), self.target_net.encode_stem(x_t)
+        skips_s: List[torch.Tensor] = [h_s]
+        skips_t: List[torch.Tensor] = [h_t]
+        for i, sampler in enumerate(self.samplers):
+            h_s = self.source_net.encode_stage(i, h_s, cond_s)
+            h_t = self.target_net.encode_stage(i, h_t, cond_t)
+            h_t = sampler(h_s, h_t, flow, flow_valid)
+            if i < n_down - 1:
+                skips_s.append(h_s)
+                skips_t.append(h_t)
+        feat_s = self.source_net.decode(h_s, skips_s)
+        feat_t = self.target_net.decode(h_t, skips_t)
+        return HandStreamOutput(self.target_net.head(feat_t), feat_t, self.source_net.head(feat_s), feat_s)

@@ -1,0 +1,183 @@
+"""Generator: fusion equation, outputs, ablation structure, presets, registry, autocast."""
+import pytest
+import torch
+
+from hogan.models import (
+    GENERATORS,
+    SPADE,
+    FusionHeads,
+    Generator,
+    GeneratorConfig,
+    GeneratorOutput,
+    SingleStreamGenerator,
+    build_generator,
+    count_parameters,
+    fuse,
+    make_dummy_inputs,
+    register_generator,
+)
+
+TINY = dict(base_channels=4, max_channels=16, n_down=2, n_res=2, n_spade_res=1, spade_hidden=8, sampler_kernel=3,
+            sampler_hidden=8, fusion_kernel=3, edge_kernel=3)
+
+
+@pytest.fixture(scope="module")
+def inputs():
+    return make_dummy_inputs(2, 32, 32, generator=torch.Generator().manual_seed(0))
+
+
+def _images(seed):
+    g = torch.Generator().manual_seed(seed)
+    return [torch.rand(2, 3, 4, 4, generator=g) * 2 - 1 for _ in range(3)]
+
+
+def test_fuse_limits_and_a_hand_computed_mixture():
+    I_h, I_o, I_b = _images(0)
+    one, zero = torch.ones(2, 1, 4, 4), torch.zeros(2, 1, 4, 4)
+    assert torch.equal(fuse(I_h, I_o, I_b, one, one), I_h)
+    assert torch.equal(fuse(I_h, I_o, I_b, zero, one), I_o)
+    assert torch.equal(fuse(I_h, I_o, I_b, one, zero), I_b)
+    assert torch.equal(fuse(I_h, I_o, I_b, zero, zero), I_b)
+    # M_h = 0.25, M_f = 0.5, I_h = 1, I_o = -1, I_b = 0.2: (0.25 - 0.75) * 0.5 + 0.2 * 0.5 = -0.15
+    val = fuse(torch.ones(1, 3, 1, 1), -torch.ones(1, 3, 1, 1), torch.full((1, 3, 1, 1), 0.2),
+               torch.full((1, 1, 1, 1), 0.25), torch.full((1, 1, 1, 1), 0.5))
+    torch.testing.assert_close(val, torch.full((1, 3, 1, 1), -0.15))
+
+
+def test_fusion_heads_shapes_and_inputs():
+    heads = FusionHeads()
+    f = torch.randn(1, 64, 8, 8)
+    m_h, m_f = heads(f, f, f)
+    assert m_h.shape == m_f.shape == (1, 1, 8, 8)
+    assert torch.all((m_h > 0) & (m_h < 1)) and torch.all((m_f > 0) & (m_f < 1))
+    # M_h reads only the hand features.
+    m_h2, m_f2 = heads(f, torch.zeros_like(f), torch.zeros_like(f))
+    torch.testing.assert_close(m_h2, m_h, rtol=0, atol=0)
+    assert not torch.allclose(m_f2, m_f)
+
+
+def test_generator_outputs(inputs):
+    torch.manual_seed(0)
+    G = build_generator(GeneratorConfig(**TINY))
+    assert isinstance(G, Generator)
+    out = G(inputs)
+    assert isinstance(out, GeneratorOutput) and out.has_masks
+    for name in ("image", "image_src", "I_h", "I_o", "I_b", "I_h_src", "I_o_src", "I_b_src"):
+        t = getattr(out, name)
+        assert t.shape == (2, 3, 32, 32), name
+        assert t.abs().max() <= 1, name
+    for name in ("M_h", "M_f", "M_h_src", "M_f_src"):
+        t = getattr(out, name)
+        assert t.shape == (2, 1, 32, 32) and torch.all((t > 0) & (t < 1)), name
+    torch.testing.assert_close(out.image, fuse(out.I_h, out.I_o, out.I_b, out.M_h, out.M_f))
+    torch.testing.assert_close(out.image_src, fuse(out.I_h_src, out.I_o_src, out.I_b_src, out.M_h_src, out.M_f_src))
+    assert out.I_b_src is out.I_b
+    # The batched object pass equals a separate pass on the source maps.
+    s = inputs.src
+    torch.testing.assert_close(G.object(s.coarse, s.mask_obj, s.topo_obj)[0], out.I_o_src)
+
+
+def test_every_parameter_gets_a_gradient(inputs):
+    G = build_generator(GeneratorConfig(**TINY))
+    out = G(inputs)
+    (out.image.square().mean() + out.image_src.square().mean()).backward()
+    missing = [n for n, p in G.named_parameters() if p.grad is None or p.grad.abs().sum() == 0]
+    assert not missing
+
+
+def test_input_checks(inputs):
+    G = build_generator(GeneratorConfig(**dict(TINY, hand_topo_channels=4)))
+    with pytest.raises(ValueError, match="topo_hand has 3 channels"):
+        G(inputs)
+    G = build_generator(GeneratorConfig(**dict(TINY, n_down=3)))
+    odd = make_dummy_inputs(1, 36, 36, generator=torch.Generator().manual_seed(0))
+    with pytest.raises(ValueError, match="multiple of 2\\*\\*n_down = 8"):
+        G(odd)
+    with pytest.raises(TypeError, match="GeneratorInputs"):
+        G(inputs.src)
+
+
+def _spade_count(module):
+    return sum(isinstance(m, SPADE) for m in module.modules())
+
+
+def test_ablation_switches_change_the_structure():
+    full = build_generator(GeneratorConfig(**TINY))
+    assert _spade_count(full.hand) > 0 and _spade_count(full.object) > 0
+    no_hand = build_generator(GeneratorConfig(**dict(TINY, hand_topology=False)))
+    assert _spade_count(no_hand.hand) == 0 and _spade_count(no_hand.object) > 0
+    no_obj = build_generator(GeneratorConfig(**dict(TINY, object_topology=False)))
+    assert _spade_count(no_obj.object) == 0 and _spade_count(no_obj.hand) > 0
+    for kind in ("none", "bilinear"):
+        g = build_generator(GeneratorConfig(**dict(TINY, sampler=kind)))
+        assert count_parameters(g.hand.samplers) == 0
+        assert all(s.kind == kind for s in g.hand.samplers)
+        assert count_parameters(full) - count_parameters(g) == count_parameters(full.hand.samplers)
+    single = build_generator(GeneratorConfig(**dict(TINY, split_and_combine=False)))
+    assert isinstance(single, SingleStreamGenerator) and _spade_count(single) == 0
+
+
+def test_topology_off_ignores_the_topology_maps(inputs):
+    import dataclasses
+    G = build_generator(GeneratorConfig(**dict(TINY, hand_topology=False, object_topology=False)))
+    scrambled = dataclasses.replace(
+        inputs, tgt=dataclasses.replace(inputs.tgt, topo_hand=inputs.tgt.topo_hand + 3, topo_obj=-inputs.tgt.topo_obj))
+    torch.testing.assert_close(G(scrambled).image, G(inputs).image, rtol=0, atol=0)
+
+
+def test_single_stream_generator(inputs):
+    G = build_generator(GeneratorConfig(**dict(TINY, split_and_combine=False)))
+    out = G(inputs)
+    assert out.image.shape == out.image_src.shape == (2, 3, 32, 32)
+    assert not out.has_masks and out.I_h is None
+
+
+def test_presets_parameter_counts():
+    with torch.device("meta"):
+        paper = build_generator(GeneratorConfig.preset("paper"))
+        paper_single = build_generator(GeneratorConfig.preset("paper", split_and_combine=False))
+        cpu = build_generator(GeneratorConfig.preset("cpu"))
+        cpu_single = build_generator(GeneratorConfig.preset("cpu", split_and_combine=False))
+    n = count_parameters(paper)
+    assert abs(n - 180e6) / 180e6 < 0.10, n
+    # Official layout: 9 samplers, background 31.5 M, object 42.3 M, each hand U-Net 42.2 M, samplers 25.4 M.
+    assert len(paper.hand.samplers) == 9
+    for part, official in ((paper.background, 31.5e6), (paper.object, 42.3e6), (paper.hand.target_net, 42.2e6),
+                           (paper.hand.samplers, 25.4e6)):
+        assert abs(count_parameters(part) - official) / official < 0.02
+    for split, single in ((paper, paper_single), (cpu, cpu_single)):
+        assert abs(count_parameters(single) - count_parameters(split)) / count_parameters(split) < 0.10
+    assert count_parameters(cpu) < 3e6
+
+
+def test_weight_init():
+    torch.manual_seed(0)
+    G = build_generator(GeneratorConfig(base_channels=16, max_channels=64, n_down=2, n_res=1, n_spade_res=1))
+    w = G.background.net.res[0].conv1.weight
+    assert abs(w.std().item() - 0.02) < 0.002 and abs(w.mean().item()) < 0.002
+    assert torch.count_nonzero(G.background.net.res[0].conv1.bias) == 0
+
+
+def test_config_from_dict_and_presets():
+    cfg = GeneratorConfig.from_dict({"preset": "cpu", "sampler": "bilinear"})
+    assert cfg.base_channels == 8 and cfg.sampler == "bilinear"
+    with pytest.raises(ValueError, match="unknown GeneratorConfig keys \\['bogus'\\]; valid keys are"):
+        GeneratorConfig.from_dict({"bogus": 1})
+    with pytest.raises(ValueError, match="sampler must be one of"):
+        GeneratorConfig(sampler="nearest")
+    with pytest.raises(ValueError, match="unknown generator preset"):
+        GeneratorConfig.preset("huge")
+    assert GeneratorConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_registry():
+    assert GENERATORS["hogan"] is Generator and GENERATORS["single_stream"] is SingleStreamGenerator
+    with pytest.raises(ValueError, match="already registered"):
+        register_generator("hogan")(type("Dup", (torch.nn.Module,), {}))
+
+
+def test_autocast_bfloat16(inputs):
+    G = build_generator(GeneratorConfig(**TINY))
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = G(inputs)
+    assert torch.isfinite(out.image.float()).all() and torch.isfinite(out.M_f.float()).all()
