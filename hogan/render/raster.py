@@ -83,48 +83,43 @@ def _check_inputs(verts: torch.Tensor, faces: torch.Tensor, image_size: Sequence
     return h, w
 
 
-def _face_setup(verts: torch.Tensor, faces: torch.Tensor, perspective_correct: bool):
-    """Per-face linear functions of the pixel position, shape ``(B, F)`` or ``(B, F, 3)``.
+_EDGE_A = (1, 2, 0)  # edge k joins vertices (k+1)%3 and (k+2)%3
+_EDGE_B = (2, 0, 1)
 
-    ``A, B, C`` (``(B, F, 3)``): the orientation-normalised edge function of the edge opposite
-    vertex ``k`` is ``E_k(p) = (A_k * px + B_k * py) + C_k`` (>= 0 inside). It is computed from
-    the edge's two vertices in canonical order (lower vertex index first) and then multiplied by
-    +-1, so two faces sharing an edge evaluate exact negatives of one float number.
-    ``nA, nB, nC``: the "nearness" plane, positive inside valid faces and larger for nearer
-    points: ``1/z`` (perspective-correct) or ``z_ref - z`` (screen-space depth).
+
+def _face_setup(v: torch.Tensor, fverts: torch.Tensor, perspective_correct: bool, z_ref: float = 0.0):
+    """Per-face linear functions of the pixel position for ``n`` faces.
+
+    Args:
+        v: ``(n, 3 vertices, 3 coords)`` screen-space vertices of live faces.
+        fverts: ``(n, 3)`` their vertex indices (for the canonical edge order).
+
+    Returns ``(n, 12)``: ``A(3), B(3), C(3)`` such that the orientation-normalised edge function
+    of the edge opposite vertex ``k`` is ``E_k(p) = (A_k * px + B_k * py) + C_k`` (>= 0 inside),
+    computed from the edge's two vertices in canonical order (lower vertex index first) and then
+    multiplied by +-1, so two faces sharing an edge evaluate exact negatives of one float number;
+    then ``nA, nB, nC``, the "nearness" plane, positive inside and larger for nearer points:
+    ``1/z`` (perspective-correct) or ``z_ref - z`` (screen-space depth).
     """
-    faces = faces.long()
-    v = verts[:, faces]  # (B, F, 3 vertices, 3 coords)
+    dev = v.device
     x, y, z = v[..., 0], v[..., 1], v[..., 2]
-    dev = faces.device
-    ia, ib = faces[:, [1, 2, 0]], faces[:, [2, 0, 1]]  # edge k joins vertices (k+1)%3, (k+2)%3
+    ia, ib = fverts[:, list(_EDGE_A)], fverts[:, list(_EDGE_B)]
     swap = ia > ib
-    sgn = 1.0 - 2.0 * swap.to(verts.dtype)  # (F, 3)
-    ka = torch.where(swap, torch.tensor([2, 0, 1], device=dev), torch.tensor([1, 2, 0], device=dev))
-    kb = torch.where(swap, torch.tensor([1, 2, 0], device=dev), torch.tensor([2, 0, 1], device=dev))
-    bsz = verts.shape[0]
-    ka_b, kb_b = ka.expand(bsz, -1, -1), kb.expand(bsz, -1, -1)
-    ax, ay = torch.gather(x, 2, ka_b), torch.gather(y, 2, ka_b)
-    bx, by = torch.gather(x, 2, kb_b), torch.gather(y, 2, kb_b)
+    ka = torch.where(swap, torch.tensor(_EDGE_B, device=dev), torch.tensor(_EDGE_A, device=dev))
+    kb = torch.where(swap, torch.tensor(_EDGE_A, device=dev), torch.tensor(_EDGE_B, device=dev))
+    ax, ay = torch.gather(x, 1, ka), torch.gather(y, 1, ka)
+    bx, by = torch.gather(x, 1, kb), torch.gather(y, 1, kb)
     # cross(b - a, p - a) = A px + B py + C
     ea = -(by - ay)
     eb = bx - ax
     ec = (by - ay) * ax - (bx - ax) * ay
-    area2 = (x[..., 1] - x[..., 0]) * (y[..., 2] - y[..., 0]) - (y[..., 1] - y[..., 0]) * (x[..., 2] - x[..., 0])
-    orient = sgn * (1.0 - 2.0 * (area2 < 0).to(verts.dtype))[..., None]  # exact +-1
+    area2 = (x[:, 1] - x[:, 0]) * (y[:, 2] - y[:, 0]) - (y[:, 1] - y[:, 0]) * (x[:, 2] - x[:, 0])
+    orient = (1.0 - 2.0 * swap.to(v.dtype)) * (1.0 - 2.0 * (area2 < 0).to(v.dtype))[:, None]  # exact +-1
     ea, eb, ec = ea * orient, eb * orient, ec * orient
-    finite = torch.isfinite(v).all(dim=-1).all(dim=-1)
-    valid = finite & (z > 0).all(dim=-1) & (area2 != 0)
-    abs_area = area2.abs().clamp_min(torch.finfo(verts.dtype).tiny)
-    if perspective_correct:
-        d = 1.0 / z
-    else:
-        zv = torch.where(valid[..., None], z, torch.zeros_like(z))
-        d = (zv.max() + 1.0) - z
-    q = torch.where(valid[..., None], d / abs_area[..., None], torch.zeros_like(d))
-    return {"A": ea, "B": eb, "C": ec,
-            "nA": (ea * q).sum(-1), "nB": (eb * q).sum(-1), "nC": (ec * q).sum(-1),
-            "valid": valid, "x": x, "y": y, "z": z}
+    d = 1.0 / z if perspective_correct else z_ref - z
+    q = d / area2.abs().clamp_min(torch.finfo(v.dtype).tiny)[:, None]
+    return torch.cat([ea, eb, ec, (ea * q).sum(1, keepdim=True), (eb * q).sum(1, keepdim=True),
+                      (ec * q).sum(1, keepdim=True)], 1)
 
 
 def rasterize(
@@ -140,7 +135,8 @@ def rasterize(
         verts: ``(B, V, 3)`` float32 or float64. ``x, y`` in pixel units of the output image
             (x right, y down; the centre of pixel ``(i, j)`` is at ``(j + 0.5, i + 0.5)``), ``z``
             positive camera depth (see :func:`hogan.render.project`). Values outside the image
-            are fine: faces are clipped to it.
+            are fine: faces are clipped to it. Non-finite vertices disable their faces (use NaN
+            to switch parts of a shared mesh off per sample).
         faces: ``(F, 3)`` int64 (any integer dtype), vertex indices in ``[0, V)``, shared by the
             batch; ``F < 2**31``. Winding does not matter (no back-face culling).
         image_size: ``(H, W)``.
@@ -158,9 +154,10 @@ def rasterize(
     depths count as a tie, which goes to the smaller face index.
 
     Memory: besides the outputs (``B*H*W*(8 + 16 + 4)`` bytes for float32) and ``O(B*F)``
-    per-face tables, the peak is about ``64 * max_candidates`` bytes (about 270 MB at the
-    default ``2**22``): one block of int64 keys and indices plus float temporaries. A face
-    whose bounding box alone exceeds ``max_candidates`` pixels is processed on its own.
+    per-face tables (about ``150 * B * F`` bytes), the peak is about ``64 * max_candidates``
+    bytes (about 270 MB at the default ``2**22``): one block of int64 keys and indices plus float
+    temporaries. A face whose bounding box alone exceeds ``max_candidates`` pixels is processed
+    on its own.
 
     Not differentiable (use :func:`interpolate` for gradients with respect to attributes).
     """
@@ -171,49 +168,64 @@ def rasterize(
         raise ValueError(f"at most 2**31 - 1 faces are supported, got {nf}")
     keys = torch.zeros(bsz * height * width, dtype=torch.int64, device=device)
     if nf == 0 or bsz == 0:
-        return _finish(keys, None, faces, bsz, height, width, dtype, device)
+        return _finish(keys, None, None, nf, bsz, height, width, dtype, device)
     with torch.no_grad():
-        fs = _face_setup(verts, faces, perspective_correct)
-        x, y = fs["x"], fs["y"]
+        faces = faces.long()
+        v = verts.detach()[:, faces]  # (B, F, 3, 3)
+        x, y, z = v[..., 0], v[..., 1], v[..., 2]
+        valid = torch.isfinite(v).all(-1).all(-1) & (z > 0).all(-1)
         # Pixel-centre bounding box: columns j with xmin <= j + 0.5 <= xmax, clipped to the image.
         big = float(max(height, width) + 2)
-        j0 = torch.ceil(x.min(-1).values.clamp(-2.0, big) - 0.5).long().clamp_min(0)
-        j1 = torch.floor(x.max(-1).values.clamp(-2.0, big) - 0.5).long().clamp_max(width - 1)
-        i0 = torch.ceil(y.min(-1).values.clamp(-2.0, big) - 0.5).long().clamp_min(0)
-        i1 = torch.floor(y.max(-1).values.clamp(-2.0, big) - 0.5).long().clamp_max(height - 1)
-        live = fs["valid"] & (j1 >= j0) & (i1 >= i0)
+        j0 = torch.ceil(torch.nan_to_num(x.amin(-1), nan=big).clamp(-2.0, big) - 0.5).long().clamp_min(0)
+        j1 = torch.floor(torch.nan_to_num(x.amax(-1), nan=-2.0).clamp(-2.0, big) - 0.5).long().clamp_max(width - 1)
+        i0 = torch.ceil(torch.nan_to_num(y.amin(-1), nan=big).clamp(-2.0, big) - 0.5).long().clamp_min(0)
+        i1 = torch.floor(torch.nan_to_num(y.amax(-1), nan=-2.0).clamp(-2.0, big) - 0.5).long().clamp_max(height - 1)
+        live = valid & (j1 >= j0) & (i1 >= i0)
         flat = live.reshape(-1).nonzero().squeeze(1)  # flat index b * F + f
-        if flat.numel():
-            j0, i0 = j0.reshape(-1)[flat], i0.reshape(-1)[flat]
-            bw = j1.reshape(-1)[flat] - j0 + 1
-            bh = i1.reshape(-1)[flat] - i0 + 1
-            classes = torch.tensor(_SIZE_CLASSES, device=device)
-            ncls = len(_SIZE_CLASSES) + 1
-            cid = torch.bucketize(bh, classes) * ncls + torch.bucketize(bw, classes)
-            order = torch.argsort(cid, stable=True)
-            flat, cid, j0, i0, bw, bh = flat[order], cid[order], j0[order], i0[order], bw[order], bh[order]
-            uniq, counts = torch.unique_consecutive(cid, return_counts=True)
-            b_of = flat // nf
-            f_of = flat - b_of * nf
-            tab = torch.cat([fs[k].reshape(bsz * nf, -1) for k in ("A", "B", "C", "nA", "nB", "nC")], 1)[flat]
-            start = 0
-            for c, n in zip(uniq.tolist(), counts.tolist()):
-                sl = slice(start, start + n)
-                start += n
-                khi, kwi = divmod(c, ncls)
-                kh = _SIZE_CLASSES[khi] if khi < len(_SIZE_CLASSES) else int(bh[sl].max())
-                kw = _SIZE_CLASSES[kwi] if kwi < len(_SIZE_CLASSES) else int(bw[sl].max())
-                kh, kw = min(kh, height), min(kw, width)
-                # Shift blocks that would cross the right/bottom border back inside the image:
-                # the extra candidates lie outside the face's box, hence outside the face.
-                bj = torch.minimum(j0[sl], torch.full_like(j0[sl], width - kw))
-                bi = torch.minimum(i0[sl], torch.full_like(i0[sl], height - kh))
-                per = max(1, max_candidates // (kh * kw))
-                for s in range(0, n, per):
-                    e = min(n, s + per)
-                    _raster_block(bj[s:e], bi[s:e], b_of[sl][s:e], f_of[sl][s:e], tab[sl][s:e],
-                                  kh, kw, height, width, keys)
-    return _finish(keys, fs, faces, bsz, height, width, dtype, device, perspective_correct)
+        vl = v.reshape(-1, 3, 3)[flat]
+        area2 = (vl[:, 1, 0] - vl[:, 0, 0]) * (vl[:, 2, 1] - vl[:, 0, 1]) - (vl[:, 1, 1] - vl[:, 0, 1]) * (vl[:, 2, 0] - vl[:, 0, 0])
+        keep = area2 != 0  # degenerate faces cover nothing
+        flat, vl = flat[keep], vl[keep]
+        if flat.numel() == 0:
+            return _finish(keys, None, None, nf, bsz, height, width, dtype, device)
+        b_of = flat // nf
+        f_of = flat - b_of * nf
+        z_ref = float(vl[..., 2].max()) + 1.0
+        tab = _face_setup(vl, faces[f_of], perspective_correct, z_ref)  # (n, 12)
+        j0, i0 = j0.reshape(-1)[flat], i0.reshape(-1)[flat]
+        bw = j1.reshape(-1)[flat] - j0 + 1
+        bh = i1.reshape(-1)[flat] - i0 + 1
+        classes = torch.tensor(_SIZE_CLASSES, device=device)
+        ncls = len(_SIZE_CLASSES) + 1
+        cid = torch.bucketize(bh, classes) * ncls + torch.bucketize(bw, classes)
+        order = torch.argsort(cid, stable=True)
+        cid = cid[order]
+        uniq, counts = torch.unique_consecutive(cid, return_counts=True)
+        o_j0, o_i0, o_bw, o_bh = j0[order], i0[order], bw[order], bh[order]
+        o_b, o_f, o_tab = b_of[order], f_of[order], tab[order]
+        start = 0
+        for c, n in zip(uniq.tolist(), counts.tolist()):
+            sl = slice(start, start + n)
+            start += n
+            khi, kwi = divmod(c, ncls)
+            kh = _SIZE_CLASSES[khi] if khi < len(_SIZE_CLASSES) else int(o_bh[sl].max())
+            kw = _SIZE_CLASSES[kwi] if kwi < len(_SIZE_CLASSES) else int(o_bw[sl].max())
+            kh, kw = min(kh, height), min(kw, width)
+            # Shift blocks that would cross the right/bottom border back inside the image: the
+            # extra candidates lie outside the face's box, hence outside the face.
+            bj = o_j0[sl].clamp_max(width - kw)
+            bi = o_i0[sl].clamp_max(height - kh)
+            per = max(1, max_candidates // (kh * kw))
+            for s0 in range(0, n, per):
+                e = min(n, s0 + per)
+                _raster_block(bj[s0:e], bi[s0:e], o_b[sl][s0:e], o_f[sl][s0:e], o_tab[sl][s0:e],
+                              kh, kw, height, width, keys)
+        # Per-face lookup for the winners: flat (b, f) -> row of `tab` (and of the vertices).
+        lookup = torch.full((bsz * nf,), -1, dtype=torch.long, device=device)
+        lookup[flat] = torch.arange(flat.numel(), device=device)
+        zcol = 1.0 / vl[..., 2] if perspective_correct else vl[..., 2]
+        table = torch.cat([tab[:, :9], zcol], 1)
+    return _finish(keys, table, lookup, nf, bsz, height, width, dtype, device, perspective_correct)
 
 
 def _raster_block(bj, bi, bidx, fidx, tab, kh, kw, height, width, keys):
@@ -249,27 +261,27 @@ def _raster_block(bj, bi, bidx, fidx, tab, kh, kw, height, width, keys):
     keys.scatter_reduce_(0, index.reshape(-1), key.reshape(-1), reduce="amax")
 
 
-def _finish(keys, fs, faces, bsz, height, width, dtype, device, perspective_correct=True) -> Fragments:
-    """Decode the resolved keys and recompute barycentrics and depth at covered pixels."""
+def _finish(keys, table, lookup, nf, bsz, height, width, dtype, device, perspective_correct=True) -> Fragments:
+    """Decode the resolved keys and recompute barycentrics and depth at covered pixels.
+
+    ``table`` is ``(n, 12)`` per live face: ``A(3), B(3), C(3)`` and ``1/z`` or ``z`` of its
+    vertices; ``lookup`` maps ``b * F + f`` to its row.
+    """
     shape = (bsz, height, width)
     pix = (keys > 0).nonzero().squeeze(1)
-    if fs is None or pix.numel() == 0:
+    if table is None or pix.numel() == 0:
         return Fragments(
             pix_to_face=torch.full(shape, -1, dtype=torch.int64, device=device),
             bary=torch.zeros(*shape, 3, dtype=dtype, device=device),
             zbuf=torch.full(shape, -1.0, dtype=dtype, device=device),
         )
-    nf = faces.shape[0]
     f = _FACE_MASK - (keys[pix] & _FACE_MASK)
     hw = height * width
     b = pix // hw
     rem = pix - b * hw
     i = rem // width
     j = rem - i * width
-    # One gather of the per-face table [A(3), B(3), C(3), 1/z or z (3)].
-    zcol = 1.0 / fs["z"] if perspective_correct else fs["z"]
-    table = torch.cat([fs["A"], fs["B"], fs["C"], zcol], -1).reshape(bsz * nf, 12)
-    rows = table.index_select(0, b * nf + f)
+    rows = table.index_select(0, lookup[b * nf + f])
     px = (j.to(dtype) + 0.5)[:, None]
     py = (i.to(dtype) + 0.5)[:, None]
     e = ((rows[:, 0:3] * px + rows[:, 3:6] * py) + rows[:, 6:9]).clamp_min(0)

@@ -234,6 +234,28 @@ class SurfaceAtlas:
         out[idx[0][keep]] = face[0][keep]
         return out.view(self.size, self.width)
 
+    def hand_chart_points(self, hand_verts: torch.Tensor):
+        """Surface point of every hand-chart texel for one hand mesh.
+
+        Args:
+            hand_verts: ``(Vh, 3)`` vertices (any frame, e.g. the rest pose).
+
+        Returns:
+            ``(points (S, S, 3), mask (S, S) bool)``: the interpolated position of each texel of
+            the hand chart (columns ``[0, S)`` of the atlas) and which texels the chart covers.
+        """
+        check_tensor(hand_verts, "hand_verts", (self.num_hand_verts, 3), "float")
+        v = hand_verts.to(self.device, torch.float32)
+        corners = v[self.faces[self._hand_tex_face]]  # (N, 3, 3)
+        pts = (corners * self._hand_tex_bary[..., None]).sum(1)
+        out = torch.zeros(self.size * self.size, 3, device=self.device)
+        rows, cols = self._hand_tex_idx // self.width, self._hand_tex_idx % self.width
+        flat = rows * self.size + cols
+        out[flat] = pts
+        mask = torch.zeros(self.size * self.size, dtype=torch.bool, device=self.device)
+        mask[flat] = True
+        return out.view(self.size, self.size, 3), mask.view(self.size, self.size)
+
     def combine_vertices(self, hand_verts: torch.Tensor, obj_verts: Sequence[torch.Tensor],
                          obj_idx: torch.Tensor) -> torch.Tensor:
         """Assemble the combined vertex tensor ``(B, Vtot, 3)`` of the atlas mesh.

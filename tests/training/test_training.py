@@ -1,0 +1,155 @@
+"""Training loop: schedule, sampler, config errors, exact resume, NaN stop, exports, 2-process DDP."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from hogan.training import EpochSampler, NonFiniteLossError, Trainer, load_config, lr_at
+from hogan.training.config import ExperimentConfig, apply_overrides
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+TINY = os.path.join(ROOT, "configs", "synthetic_tiny.yaml")
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    """One tiny synthetic dataset for the whole module (generated once)."""
+    path = str(tmp_path_factory.mktemp("hogan_cache"))
+    old = os.environ.get("HOGAN_CACHE")
+    os.environ["HOGAN_CACHE"] = path
+    yield path
+    if old is None:
+        os.environ.pop("HOGAN_CACHE", None)
+    else:
+        os.environ["HOGAN_CACHE"] = old
+
+
+def tiny(out_dir, *extra):
+    return load_config(TINY, [f"train.out_dir={out_dir}", "data.num_workers=0", *extra])
+
+
+def test_lr_schedule_constant_then_linear():
+    assert lr_at(0, 100, 2e-4, 2e-6, 0.5) == 2e-4
+    assert lr_at(49, 100, 2e-4, 2e-6, 0.5) == 2e-4
+    assert lr_at(75, 100, 2e-4, 2e-6, 0.5) == pytest.approx((2e-4 + 2e-6) / 2)
+    assert lr_at(100, 100, 2e-4, 2e-6, 0.5) == pytest.approx(2e-6)
+
+
+def test_epoch_sampler_is_deterministic_resumable_and_splits_ranks():
+    s = EpochSampler(10, seed=3)
+    s.set_epoch(2)
+    full = list(s)
+    s.set_epoch(2, start=4)
+    assert list(s) == full[4:]
+    s.set_epoch(3)
+    assert list(s) != full and sorted(s) == list(range(10))
+    parts = []
+    for r in range(3):
+        t = EpochSampler(10, seed=3, rank=r, world=3)
+        t.set_epoch(2)
+        parts.append(list(t))
+    assert all(len(p) == 4 for p in parts)
+    assert set(sum(parts, [])) == set(range(10))
+
+
+def test_config_rejects_unknown_keys_and_lists_valid_ones():
+    with pytest.raises(ValueError, match="valid keys of train"):
+        ExperimentConfig.from_dict({"train": {"max_stpes": 3}})
+    with pytest.raises(ValueError, match="valid sections"):
+        ExperimentConfig.from_dict({"trian": {}})
+    with pytest.raises(ValueError, match="unknown LossConfig keys"):
+        ExperimentConfig.from_dict({"loss": {"lambda_foo": 1}})
+    with pytest.raises(ValueError, match="GeneratorConfig|unknown"):
+        ExperimentConfig.from_dict({"model": {"generator": {"preset": "cpu", "widht": 3}}})
+    d = apply_overrides({"train": {"seed": 1}}, ["train.seed=5", "optim.betas=[0.1, 0.2]", "model.generator.sampler=none"])
+    assert d["train"]["seed"] == 5 and d["optim"]["betas"] == [0.1, 0.2] and d["model"]["generator"]["sampler"] == "none"
+    with pytest.raises(ValueError, match="key.subkey=value"):
+        apply_overrides({}, ["train.seed"])
+    for name in ("synthetic", "synthetic_tiny", "ho3d", "dexycb"):
+        load_config(os.path.join(ROOT, "configs", f"{name}.yaml"))
+
+
+def test_resume_is_exact(cache, tmp_path):
+    cfg_a = tiny(tmp_path / "a", "train.max_steps=4", "train.ckpt_every=100")
+    a = Trainer(cfg_a, progress=False)
+    a.fit()
+    cfg_b = tiny(tmp_path / "b", "train.max_steps=4", "train.ckpt_every=100")
+    b = Trainer(cfg_b, progress=False)
+    b.fit(stop_after=2)  # as if interrupted after 2 steps
+    assert b.state.step == 2
+    assert not os.path.exists(tmp_path / "b" / "export.pt")
+    c = Trainer(cfg_b, resume="latest", progress=False)
+    assert c.state.step == 2
+    c.fit()
+    assert c.state.step == 4
+    for (ka, va), (kc, vc) in zip(a.G.state_dict().items(), c.G.state_dict().items()):
+        assert ka == kc and torch.equal(va, vc), ka
+    for (ka, va), (kc, vc) in zip(a.D.state_dict().items(), c.D.state_dict().items()):
+        assert torch.equal(va, vc), ka
+    # A different seed gives a different run.
+    d = Trainer(tiny(tmp_path / "d", "train.max_steps=2", "train.seed=7"), progress=False)
+    d.fit()
+    assert any(not torch.equal(x, y) for x, y in zip(a.G.state_dict().values(), d.G.state_dict().values()))
+
+
+def test_run_outputs_checkpoint_format_and_export(cache, tmp_path):
+    out = tmp_path / "run"
+    tr = Trainer(tiny(out, "train.max_steps=3", "train.sample_every=3", "train.log_every=1"), progress=False)
+    tr.fit()
+    lines = [json.loads(l) for l in open(out / "stats.jsonl")]
+    assert [l["step"] for l in lines] == [1, 2, 3]
+    assert all(0 <= l["time/maps_share"] <= 1 for l in lines)
+    assert os.path.isfile(out / "samples" / "step_0000003.png")
+    assert os.path.isfile(out / "config.yaml")
+    latest = json.load(open(out / "checkpoints" / "latest.json"))
+    ck = torch.load(out / "checkpoints" / latest["file"], map_location="cpu", weights_only=False)
+    for key in ("format_version", "config", "step", "epoch", "pos", "generator", "discriminator", "opt_g", "opt_d", "rng"):
+        assert key in ck
+    assert ck["step"] == 3 and ck["config"]["train"]["max_steps"] == 3
+    from hogan.training.export import load_export
+
+    gen, info = load_export(str(out / "export.pt"))
+    batch = tr._last[1]
+    with torch.no_grad():
+        want = tr.G.eval()(batch).image
+        got = gen(batch).image
+    assert (want - got).abs().max() < 5e-3  # the export is float16
+    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+        Trainer(tiny(tmp_path / "empty"), resume="latest", progress=False)
+
+
+def test_non_finite_loss_stops_and_keeps_last_checkpoint(cache, tmp_path, monkeypatch):
+    out = tmp_path / "nan"
+    tr = Trainer(tiny(out, "train.max_steps=4", "train.ckpt_every=1"), progress=False)
+    tr.fit(stop_after=1)
+    good = sorted(os.listdir(out / "checkpoints"))
+    import hogan.losses.objective as objective
+
+    real = objective.compute_generator_losses
+
+    def poisoned(*args, **kwargs):
+        losses = real(*args, **kwargs)
+        losses["total"] = losses["total"] * float("nan")
+        return losses
+
+    monkeypatch.setattr(objective, "compute_generator_losses", poisoned)
+    with pytest.raises(NonFiniteLossError, match="last good checkpoint"):
+        tr.fit()
+    assert sorted(os.listdir(out / "checkpoints")) == good
+
+
+def test_ddp_two_processes_gloo(cache, tmp_path):
+    env = dict(os.environ, HOGAN_CACHE=cache, OMP_NUM_THREADS="1")
+    out = tmp_path / "ddp"
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29533",
+           os.path.join(ROOT, "train.py"), "--config", TINY, "--no-progress", f"train.out_dir={out}",
+           "train.max_steps=2", "data.num_workers=0", "optim.batch_size=1", "train.device=cpu"]
+    res = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    assert "world size 2" in res.stdout
+    lines = [json.loads(l) for l in open(out / "stats.jsonl")]
+    assert lines[-1]["step"] == 2
+    assert os.path.isfile(out / "export.pt")
