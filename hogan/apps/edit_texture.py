@@ -98,18 +98,22 @@ def visible_texture_centre(maps, atlas, cells: int = 8) -> Tuple[float, float]:
 
 def run(checkpoint: str, out: str, text: Optional[str] = "HOGAN 2022", logo_path: Optional[str] = None,
         pos: Optional[Sequence[float]] = None, scale: float = 0.4, seed: int = 0, num_targets: int = 3,
-        device: str = "cpu", color=(0.9, 0.05, 0.05)) -> dict:
-    """Run the editor; returns the written paths and the change inside/outside the object."""
+        device: str = "cpu", color=(0.9, 0.05, 0.05), method: str = "hogan") -> dict:
+    """Run the editor; returns the written paths and the change inside/outside the object.
+
+    ``method="coarse"`` uses the no-learning baseline (the rasterizer's rendering over the
+    source background) instead of the generator.
+    """
     from hogan.data import collate_pairs
     from hogan.data.synthetic import make_trajectory
     from hogan.inference import HOGANInference
     from hogan.render.shading import render_textured
 
-    model = HOGANInference(checkpoint, device=device)
+    model = HOGANInference(checkpoint, device=device, need_generator=method == "hogan")
     cfg = synthetic_config_of(model.config)
     src, tgts = make_trajectory(cfg, seed=seed, num_frames=num_targets, keyframes=max(2, num_targets))
     batch = collate_pairs([{"src": src, "tgt": t} for t in tgts])
-    before = model.generate(batch)
+    before = model.generate(batch, method=method)
     mesh = model.pipeline.objects[src["obj_name"]]
     texture = mesh.texture.detach().cpu()
     if pos is None:
@@ -123,7 +127,7 @@ def run(checkpoint: str, out: str, text: Optional[str] = "HOGAN 2022", logo_path
         text = None
     edited = edit_texture_image(texture, text=text, logo=logo, pos=tuple(pos), scale=scale, color=color)
     n = len(tgts)
-    after = model.generate(batch, object_texture=edited[None].expand(n, -1, -1, -1).to(model.device))
+    after = model.generate(batch, method=method, object_texture=edited[None].expand(n, -1, -1, -1).to(model.device))
     # Ground truth with the edited texture: the rasterizer's own rendering of the edited object is
     # the coarse target of the edited maps on object pixels, over the real target elsewhere.
     obj_m = after["maps"].mask_obj_tgt
@@ -158,10 +162,12 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--targets", type=int, default=3, help="number of target poses")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--method", default="hogan", choices=["hogan", "coarse"], help="generator or no-learning baseline")
     args = p.parse_args(argv)
     text = args.text if args.text is not None or args.image is not None else "HOGAN 2022"
     res = run(args.checkpoint, args.out, text=text if args.image is None else None, logo_path=args.image, pos=args.pos,
-              scale=args.scale, seed=args.seed, num_targets=args.targets, device=args.device, color=tuple(args.color))
+              scale=args.scale, seed=args.seed, num_targets=args.targets, device=args.device, color=tuple(args.color),
+              method=args.method)
     print(f"[hogan] edit at uv {res['pos'][0]:.2f}, {res['pos'][1]:.2f}; mean change {res['change_in_object']:.3f} on the "
           f"object vs {res['change_in_background']:.4f} on the background")
     print(f"[hogan] wrote {res['texture']} and {res['comparison']}")

@@ -31,6 +31,8 @@ def register_dataset(name: str) -> Callable:
 
     def deco(cls):
         prev = DATASETS.get(name)
+        if prev is not None and "__main__" in (prev.__module__, cls.__module__) and prev.__qualname__ == cls.__qualname__:
+            return cls  # the module runs as a script (python -m) and was also imported: keep the first
         if prev is not None and prev is not cls:
             raise ValueError(f"dataset name {name!r} is already registered to {prev!r}")
         DATASETS[name] = cls

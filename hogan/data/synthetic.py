@@ -670,7 +670,9 @@ def generate_synthetic(cfg: SyntheticConfig, out_dir: str, progress: bool = True
                 "objects": ctx.object_names}
         atomic_write_bytes(os.path.join(tmp, "info.json"), json.dumps(info, indent=1).encode())
         test = SyntheticDataset(root=tmp, split="test")
-        pairs = make_test_pairs(test, cfg.num_test_pairs, seed=cfg.seed)
+        f = cfg.frames_per_sequence
+        capacity = cfg.num_test_sequences * f * (f - 1)  # ordered within-sequence pairs
+        pairs = make_test_pairs(test, min(cfg.num_test_pairs, capacity), seed=cfg.seed)
         save_pairs(os.path.join(tmp, "test_pairs.json"), pairs, meta={"dataset": "synthetic", "digest": cfg.digest()},
                    base=test)
         os.replace(tmp, out_dir)
