@@ -1,0 +1,34 @@
+"""Write the procedural hand asset: ``python -m hogan.hand.make_procedural_hand [--out PATH]``.
+
+The asset (``assets/hand/procedural_hand.npz`` by default) holds everything
+:func:`hogan.hand.procedural.generate_procedural_hand` returns; the file is byte-identical on
+every run with the same code, so it can be committed and checked.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Optional, Sequence
+
+from hogan.hand.procedural import DEFAULT_ASSET_PATH, generate_procedural_hand, save_procedural_hand
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Parse ``argv``, generate the hand with the default settings, write it; returns 0."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default=str(DEFAULT_ASSET_PATH), help="output .npz (default: %(default)s)")
+    parser.add_argument("--dry-run", action="store_true", help="generate and report, write nothing")
+    args = parser.parse_args(argv)
+    data = generate_procedural_hand()
+    summary = (f"{len(data['v_template'])} vertices, {len(data['faces'])} faces, {len(data['uvs'])} UVs in "
+               f"{len(data['chart_names'])} charts, settings hash {str(data['settings_hash'])[:12]}")
+    if args.dry_run:
+        print(f"procedural hand: {summary} (dry run, nothing written)")
+        return 0
+    size = save_procedural_hand(data, args.out)
+    print(f"wrote {args.out} ({size / 1024:.1f} KiB): {summary}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
