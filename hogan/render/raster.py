@@ -35,6 +35,8 @@ __all__ = ["Fragments", "rasterize", "rasterize_naive", "interpolate", "interpol
 # Bounding-box size classes (pixels along one axis); boxes are padded up to the class size.
 _SIZE_CLASSES = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 1024)
 _FACE_MASK = 0xFFFFFFFF
+# Fixed cost of one block in units of candidate evaluations (a few dozen tensor ops).
+_BLOCK_COST = 1 << 15
 
 
 @dataclass(frozen=True)
@@ -203,23 +205,37 @@ def rasterize(
         uniq, counts = torch.unique_consecutive(cid, return_counts=True)
         o_j0, o_i0, o_bw, o_bh = j0[order], i0[order], bw[order], bh[order]
         o_b, o_f, o_tab = b_of[order], f_of[order], tab[order]
-        start = 0
+        # Size classes -> blocks. Neighbouring classes are merged into one block (padded to the
+        # larger shape) while the padding costs less than a block's fixed cost.
+        groups, start = [], 0
         for c, n in zip(uniq.tolist(), counts.tolist()):
             sl = slice(start, start + n)
             start += n
             khi, kwi = divmod(c, ncls)
             kh = _SIZE_CLASSES[khi] if khi < len(_SIZE_CLASSES) else int(o_bh[sl].max())
             kw = _SIZE_CLASSES[kwi] if kwi < len(_SIZE_CLASSES) else int(o_bw[sl].max())
-            kh, kw = min(kh, height), min(kw, width)
+            groups.append([min(kh, height), min(kw, width), n, [sl]])
+        groups.sort(key=lambda g: g[0] * g[1])
+        blocks = []
+        for g in groups:
+            if blocks:
+                b = blocks[-1]
+                kh, kw = max(b[0], g[0]), max(b[1], g[1])
+                if (b[2] + g[2]) * kh * kw <= b[2] * b[0] * b[1] + g[2] * g[0] * g[1] + _BLOCK_COST:
+                    blocks[-1] = [kh, kw, b[2] + g[2], b[3] + g[3]]
+                    continue
+            blocks.append(g)
+        for kh, kw, n, slices in blocks:
+            idx = torch.cat([torch.arange(sl.start, sl.stop, device=device) for sl in slices])
             # Shift blocks that would cross the right/bottom border back inside the image: the
             # extra candidates lie outside the face's box, hence outside the face.
-            bj = o_j0[sl].clamp_max(width - kw)
-            bi = o_i0[sl].clamp_max(height - kh)
+            bj = o_j0[idx].clamp_max(width - kw)
+            bi = o_i0[idx].clamp_max(height - kh)
+            bb, bf, bt = o_b[idx], o_f[idx], o_tab[idx]
             per = max(1, max_candidates // (kh * kw))
             for s0 in range(0, n, per):
                 e = min(n, s0 + per)
-                _raster_block(bj[s0:e], bi[s0:e], o_b[sl][s0:e], o_f[sl][s0:e], o_tab[sl][s0:e],
-                              kh, kw, height, width, keys)
+                _raster_block(bj[s0:e], bi[s0:e], bb[s0:e], bf[s0:e], bt[s0:e], kh, kw, height, width, keys)
         # Per-face lookup for the winners: flat (b, f) -> row of `tab` (and of the vertices).
         lookup = torch.full((bsz * nf,), -1, dtype=torch.long, device=device)
         lookup[flat] = torch.arange(flat.numel(), device=device)
