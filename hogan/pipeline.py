@@ -7,7 +7,7 @@ into :class:`hogan.models.inputs.GeneratorInputs`. It has no learnable parameter
 """
 from __future__ import annotations
 
-from typing import Dict, Mapping, Optional, Sequence
+from typing import Mapping, Optional, Sequence
 
 import torch
 import torch.nn.functional as F

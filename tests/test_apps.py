@@ -13,21 +13,14 @@ TINY = os.path.join(ROOT, "configs", "synthetic_tiny.yaml")
 
 
 @pytest.fixture(scope="module")
-def tiny_checkpoint(tmp_path_factory):
+def tiny_checkpoint(synthetic_cache, tmp_path_factory):
     """Train the tiny config for two steps (64x64) and return its export."""
-    cache = str(tmp_path_factory.mktemp("cache"))
-    old = os.environ.get("HOGAN_CACHE")
-    os.environ["HOGAN_CACHE"] = cache
     from hogan.training import Trainer, load_config
 
     out = str(tmp_path_factory.mktemp("run"))
     tr = Trainer(load_config(TINY, [f"train.out_dir={out}", "train.max_steps=2", "data.num_workers=0"]), progress=False)
     tr.fit()
-    yield os.path.join(out, "export.pt")
-    if old is None:
-        os.environ.pop("HOGAN_CACHE", None)
-    else:
-        os.environ["HOGAN_CACHE"] = old
+    return os.path.join(out, "export.pt")
 
 
 @pytest.mark.parametrize("method", ["hogan", "coarse", "copy_source"])

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import io
-import os
 from typing import List, Optional
 
 import numpy as np

@@ -107,7 +107,6 @@ def run(checkpoint: str, out: str, text: Optional[str] = "HOGAN 2022", logo_path
     from hogan.data import collate_pairs
     from hogan.data.synthetic import make_trajectory
     from hogan.inference import HOGANInference
-    from hogan.render.shading import render_textured
 
     model = HOGANInference(checkpoint, device=device, need_generator=method == "hogan")
     cfg = synthetic_config_of(model.config)

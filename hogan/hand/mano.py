@@ -554,27 +554,10 @@ class MANOLayer(nn.Module):
             joints then the fingertips, thumb, index, middle, ring, pinky), both in metres,
             and ``full_pose (B, 48)``.
         """
-        given = {"global_orient": (global_orient, 3), "hand_pose": (hand_pose, self.hand_pose_dim),
-                 "betas": (betas, NUM_BETAS), "transl": (transl, 3)}
-        dims: Dict[str, int] = {}
-        for name, (x, width) in given.items():
-            if x is None:
-                continue
-            check_tensor(x, name, ("B", width), "float", dims)
-            if x.dtype != self.dtype or x.device != self.device:
-                raise TypeError(
-                    f"{name} is {x.dtype} on {x.device} but the MANO layer is {self.dtype} on "
-                    f"{self.device}; cast the inputs with .to(layer.v_template) or the layer with .to()"
-                )
-        bsz = dims.get("B", 1)
+        from hogan.hand.output import prepare_hand_inputs
 
-        def or_zeros(x: Optional[torch.Tensor], width: int) -> torch.Tensor:
-            return x if x is not None else self.v_template.new_zeros(bsz, width)
-
-        global_orient = or_zeros(global_orient, 3)
-        hand_pose = or_zeros(hand_pose, self.hand_pose_dim)
-        betas = or_zeros(betas, NUM_BETAS)
-        transl = or_zeros(transl, 3)
+        global_orient, hand_pose, betas, transl = prepare_hand_inputs(
+            "MANO layer", self.v_template, self.hand_pose_dim, NUM_BETAS, global_orient, hand_pose, betas, transl)
         full_pose = torch.cat([global_orient, self.finger_pose(hand_pose)], dim=1)
         verts, joints = lbs(betas, full_pose, self.v_template, self.shapedirs, self.posedirs,
                             self.J_regressor, self.parents, self.weights)

@@ -2,12 +2,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Dict, Optional, Tuple
 
 import torch
 
 from hogan.utils.checks import check_tensor
 
-__all__ = ["HandOutput"]
+__all__ = ["HandOutput", "prepare_hand_inputs"]
 
 
 @dataclass(frozen=True)
@@ -39,3 +40,36 @@ class HandOutput:
     def batch_size(self) -> int:
         """Number of hands ``B``."""
         return int(self.vertices.shape[0])
+
+
+def prepare_hand_inputs(layer_name: str, template: torch.Tensor, pose_dim: int, num_betas: int,
+                        global_orient: Optional[torch.Tensor], hand_pose: Optional[torch.Tensor],
+                        betas: Optional[torch.Tensor], transl: Optional[torch.Tensor]
+                        ) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Check a hand model's forward arguments and fill the missing ones with zeros.
+
+    Args:
+        layer_name: used in error messages (e.g. ``"MANO layer"``).
+        template: a buffer of the layer (gives the dtype and device inputs must have).
+        pose_dim: width of ``hand_pose``; num_betas: width of ``betas``.
+        global_orient ``(B, 3)``, hand_pose ``(B, pose_dim)``, betas ``(B, num_betas)``,
+        transl ``(B, 3)``: any may be None (zeros); with all None, ``B = 1``.
+
+    Returns:
+        The four tensors, all present, sharing ``B``.
+    """
+    given = {"global_orient": (global_orient, 3), "hand_pose": (hand_pose, pose_dim),
+             "betas": (betas, num_betas), "transl": (transl, 3)}
+    dims: Dict[str, int] = {}
+    for name, (x, width) in given.items():
+        if x is None:
+            continue
+        check_tensor(x, name, ("B", width), "float", dims)
+        if x.dtype != template.dtype or x.device != template.device:
+            raise TypeError(
+                f"{name} is {x.dtype} on {x.device} but the {layer_name} is {template.dtype} on "
+                f"{template.device}; cast the inputs with .to(layer.v_template) or the layer with .to()"
+            )
+    bsz = dims.get("B", 1)
+    out = [x if x is not None else template.new_zeros(bsz, width) for x, width in given.values()]
+    return out[0], out[1], out[2], out[3]

@@ -1236,27 +1236,10 @@ class ProceduralHand(nn.Module):
         """
         from hogan.hand.output import HandOutput
 
-        given = {"global_orient": (global_orient, 3), "hand_pose": (hand_pose, NUM_HAND_POSE),
-                 "betas": (betas, NUM_BETAS), "transl": (transl, 3)}
-        dims: Dict[str, int] = {}
-        for name, (x, width) in given.items():
-            if x is None:
-                continue
-            check_tensor(x, name, ("B", width), "float", dims)
-            if x.dtype != self.dtype or x.device != self.device:
-                raise TypeError(
-                    f"{name} is {x.dtype} on {x.device} but the procedural hand is {self.dtype} on "
-                    f"{self.device}; cast the inputs with .to(hand.v_template) or the hand with .to()"
-                )
-        bsz = dims.get("B", 1)
+        from hogan.hand.output import prepare_hand_inputs
 
-        def or_zeros(x: Optional[torch.Tensor], width: int) -> torch.Tensor:
-            return x if x is not None else self.v_template.new_zeros(bsz, width)
-
-        global_orient = or_zeros(global_orient, 3)
-        hand_pose = or_zeros(hand_pose, NUM_HAND_POSE)
-        betas = or_zeros(betas, NUM_BETAS)
-        transl = or_zeros(transl, 3)
+        global_orient, hand_pose, betas, transl = prepare_hand_inputs(
+            "procedural hand", self.v_template, NUM_HAND_POSE, NUM_BETAS, global_orient, hand_pose, betas, transl)
         full_pose = torch.cat([global_orient, self.finger_pose(hand_pose)], dim=1)
         verts, joints = lbs(betas, full_pose, self.v_template, self.shapedirs, self.posedirs,
                             self.J_regressor, self.parents, self.weights)

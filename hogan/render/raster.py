@@ -24,7 +24,7 @@ Barycentrics and depth are then recomputed once per covered pixel.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import List, Optional, Sequence, Tuple
+from typing import Sequence, Tuple
 
 import torch
 

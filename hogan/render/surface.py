@@ -48,7 +48,6 @@ from dataclasses import dataclass, fields
 from typing import Optional, Sequence
 
 import torch
-import torch.nn.functional as F
 
 from hogan.render.camera import project
 from hogan.render.raster import Fragments, rasterize

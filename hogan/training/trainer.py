@@ -25,7 +25,6 @@ from typing import Any, Dict, Iterator, List, Optional
 import numpy as np
 import torch
 import torch.distributed as dist
-import torch.nn.functional as F
 from torch.utils.data import DataLoader, Sampler
 
 from hogan.training.config import ExperimentConfig

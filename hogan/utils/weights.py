@@ -33,7 +33,7 @@ class WeightsUnavailable(RuntimeError):
         msg = f"pretrained weights '{filename}' not found in {folder}"
         if detail:
             msg += f" ({detail})"
-        msg += f"; place the file there (or set TORCH_HOME) to enable it"
+        msg += "; place the file there (or set TORCH_HOME) to enable it"
         super().__init__(msg)
 
 

@@ -14,17 +14,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 TINY = os.path.join(ROOT, "configs", "synthetic_tiny.yaml")
 
 
-@pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    """One tiny synthetic dataset for the whole module (generated once)."""
-    path = str(tmp_path_factory.mktemp("hogan_cache"))
-    old = os.environ.get("HOGAN_CACHE")
-    os.environ["HOGAN_CACHE"] = path
-    yield path
-    if old is None:
-        os.environ.pop("HOGAN_CACHE", None)
-    else:
-        os.environ["HOGAN_CACHE"] = old
+@pytest.fixture()
+def cache(synthetic_cache):
+    return synthetic_cache
 
 
 def tiny(out_dir, *extra):

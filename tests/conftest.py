@@ -1,0 +1,20 @@
+"""Shared fixtures: an isolated dataset cache, so the suite never writes to ~/.cache/hogan."""
+import os
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TINY_CONFIG = os.path.join(ROOT, "configs", "synthetic_tiny.yaml")
+
+
+@pytest.fixture(scope="session")
+def synthetic_cache(tmp_path_factory):
+    """``HOGAN_CACHE`` pointing at a session-wide temporary folder (generated datasets are shared)."""
+    path = str(tmp_path_factory.mktemp("hogan_cache"))
+    old = os.environ.get("HOGAN_CACHE")
+    os.environ["HOGAN_CACHE"] = path
+    yield path
+    if old is None:
+        os.environ.pop("HOGAN_CACHE", None)
+    else:
+        os.environ["HOGAN_CACHE"] = old
