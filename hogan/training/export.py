@@ -6,7 +6,7 @@ from typing import Any, Dict, Tuple
 
 import torch
 
-__all__ = ["load_export"]
+__all__ = ["load_export", "export_checkpoint"]
 
 
 def load_export(path: str, device="cpu") -> Tuple[torch.nn.Module, Dict[str, Any]]:
@@ -44,3 +44,43 @@ def load_export(path: str, device="cpu") -> Tuple[torch.nn.Module, Dict[str, Any
     gen = build_generator(gcfg)
     gen.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in state.items()})
     return gen.to(device).eval(), info
+
+
+def export_checkpoint(checkpoint: str, out: str, half: bool = True) -> str:
+    """Turn a training checkpoint into a light export file (generator weights and configs)."""
+    import hogan
+    from hogan.training.config import ExperimentConfig
+    from hogan.training.trainer import EXPORT_FORMAT
+    from hogan.utils.io import atomic_torch_save
+
+    ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    if ck.get("format") != "hogan-checkpoint":
+        raise ValueError(f"{checkpoint} is not a hogan training checkpoint")
+    cfg = ExperimentConfig.from_dict(ck["config"])
+    gcfg, _ = cfg.model.build_configs()
+    sd = {k: (v.half() if half and v.is_floating_point() else v) for k, v in ck["generator"].items()}
+    payload = {"format": "hogan-export", "format_version": EXPORT_FORMAT, "hogan_version": hogan.__version__,
+               "generator_config": gcfg.to_dict(), "generator": sd, "config": ck["config"], "step": ck["step"],
+               "objects": None}
+    atomic_torch_save(payload, out)
+    return out
+
+
+def main(argv=None) -> int:
+    """CLI: ``python -m hogan.training.export --checkpoint runs/x/checkpoints/step_0001000.pt --out model.pt``."""
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m hogan.training.export", description=export_checkpoint.__doc__)
+    p.add_argument("--checkpoint", required=True)
+    p.add_argument("--out", required=True)
+    p.add_argument("--float32", action="store_true", help="keep float32 weights (default: float16)")
+    args = p.parse_args(argv)
+    path = export_checkpoint(args.checkpoint, args.out, half=not args.float32)
+    print(f"[hogan] wrote {path} ({os.path.getsize(path) / 2**20:.1f} MiB)")
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())
