@@ -1,0 +1,68 @@
+"""Evaluate trained variants and the baselines on the synthetic test pairs; print a Markdown table.
+
+python benchmarks/results_table.py --hogan assets/hogan_synthetic.pt \
+    --variant bilinear=runs/syn_bilinear/export.pt --variant none=runs/syn_none/export.pt \
+    --variant single-stream=runs/syn_single/export.pt --seeds default 1 --out results
+
+For every model (and the ``coarse`` / ``copy_source`` baselines) and every seed it runs ``test.py``
+(``default`` = the dataset's fixed pair list; an integer = a new test split generated with that
+seed) and collects ``metrics.json``. Writes ``<out>/table.md`` and ``<out>/table.json``.
+"""
+import argparse
+import json
+import os
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+COLS = ("psnr", "ssim", "psnr_fg", "ssim_fg", "l1", "lpips", "fid")
+
+
+def main(argv=None) -> int:
+    sys.path.insert(0, ROOT)
+    import test as test_script
+
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--hogan", required=True, help="the main HOGAN model (export.pt)")
+    p.add_argument("--variant", action="append", default=[], help="NAME=PATH of an ablation model")
+    p.add_argument("--seeds", nargs="+", default=["default"])
+    p.add_argument("--num-pairs", type=int, default=None)
+    p.add_argument("--out", default="results")
+    args = p.parse_args(argv)
+    rows = [("HOGAN (attention)", "hogan", args.hogan), ("coarse (no learning)", "coarse", args.hogan),
+            ("copy_source", "copy_source", args.hogan)]
+    for item in args.variant:
+        name, path = item.split("=", 1)
+        rows.append((f"HOGAN, {name}", "hogan", path))
+    table = []
+    for seed in args.seeds:
+        for label, method, ckpt in rows:
+            slug = "".join(ch if ch.isalnum() else "_" for ch in label.lower()).strip("_")
+            out = os.path.join(args.out, f"{slug}_seed-{seed}")
+            cmd = ["--checkpoint", ckpt, "--out", out, "--method", method, "--no-images"]
+            if seed != "default":
+                cmd += ["--seed", str(seed)]
+            if args.num_pairs:
+                cmd += ["--num-pairs", str(args.num_pairs)]
+            test_script.main(cmd)
+            m = json.load(open(os.path.join(out, "metrics.json")))
+            table.append({"model": label, "seed": seed, "protocol": m["protocol"], **m["metrics"],
+                          "unavailable": m["unavailable"]})
+    lines = ["| model | test pairs | " + " | ".join(COLS) + " |", "|---|---|" + "---|" * len(COLS)]
+    for r in table:
+        vals = []
+        for c in COLS:
+            v = r.get(c)
+            vals.append("n/a" if v is None else (f"{v:.2f}" if c.startswith("psnr") or c == "fid" else f"{v:.4f}"))
+        lines.append(f"| {r['model']} | {r['protocol']} | " + " | ".join(vals) + " |")
+    os.makedirs(args.out, exist_ok=True)
+    md = "\n".join(lines)
+    with open(os.path.join(args.out, "table.md"), "w") as fh:
+        fh.write(md + "\n")
+    with open(os.path.join(args.out, "table.json"), "w") as fh:
+        json.dump(table, fh, indent=1)
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
