@@ -1,5 +1,4 @@
 """Rasterizer: vectorised path against the naive reference and against analytic cases."""
-import math
 
 import pytest
 import torch
