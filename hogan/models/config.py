@@ -123,7 +123,8 @@ class UNetConfig:
 class BackgroundStreamConfig:
     """Background inpainting stream: ResNet encoder-decoder on ``(src_image * bg_mask, bg_mask)``.
 
-    Fields as in :class:`UNetConfig` (no SPADE, no skips).
+    Fields as in :class:`UNetConfig` (no SPADE). ``skips`` adds U-Net skip connections so that the
+    known background can pass at full resolution (off = the official ResNet generator).
     """
 
     base_channels: int = 64
@@ -131,6 +132,7 @@ class BackgroundStreamConfig:
     n_down: int = 3
     n_res: int = 6
     edge_kernel: int = 7
+    skips: bool = False
 
     def __post_init__(self):
         _check_positive(self, "base_channels", "max_channels")
@@ -139,7 +141,7 @@ class BackgroundStreamConfig:
     def unet(self) -> UNetConfig:
         return UNetConfig(in_channels=4, out_channels=3, cond_channels=0,
                           base_channels=self.base_channels, max_channels=self.max_channels,
-                          n_down=self.n_down, n_res=self.n_res, n_spade_res=0, skips=False,
+                          n_down=self.n_down, n_res=self.n_res, n_spade_res=0, skips=self.skips,
                           edge_kernel=self.edge_kernel)
 
 
@@ -269,6 +271,8 @@ class GeneratorConfig:
         sampler_kernel, sampler_hidden: attention sampler window and logit-net width.
         split_and_combine: three streams + fusion (True) or the single-stream U-Net baseline of
             paper Table 5 (False).
+        background_skips: U-Net skips in the background stream (False = the official ResNet
+            generator, whose 8x bottleneck blurs the known background).
         single_stream_width_mult: width multiplier of the single-stream U-Net, chosen so that its
             parameter count is comparable to the split generator's (within ~10% for both presets).
         fusion_kernel: kernel of the two mask convolutions.
@@ -289,6 +293,7 @@ class GeneratorConfig:
     sampler_kernel: int = 5
     sampler_hidden: int = 128
     split_and_combine: bool = True
+    background_skips: bool = False
     single_stream_width_mult: float = 2.3
     fusion_kernel: int = 7
     edge_kernel: int = 7
@@ -323,7 +328,7 @@ class GeneratorConfig:
                     n_res=self.n_res, edge_kernel=self.edge_kernel)
 
     def background_stream(self) -> BackgroundStreamConfig:
-        return BackgroundStreamConfig(**self._widths())
+        return BackgroundStreamConfig(skips=self.background_skips, **self._widths())
 
     def object_stream(self) -> ObjectStreamConfig:
         return ObjectStreamConfig(topo_channels=self.obj_topo_channels, use_topology=self.object_topology,

@@ -22,7 +22,8 @@ __all__ = ["BackgroundStream", "ObjectStream", "HandStream", "HandStreamOutput"]
 class BackgroundStream(nn.Module):
     """Inpaints the known background into a full background image ``I_b``.
 
-    ResNet encoder / residual blocks / decoder without skips and without SPADE (reference §4.2).
+    ResNet encoder / residual blocks / decoder without SPADE (reference §4.2); skip connections
+    only with ``config.skips``.
 
     Forward:
         src_image: ``(B, 3, H, W)`` in [-1, 1]; bg_mask: ``(B, 1, H, W)`` in {0, 1}, 1 where the
