@@ -79,6 +79,17 @@ def edit_texture_image(texture: torch.Tensor, text: Optional[str] = None, logo: 
     return torch.from_numpy(img).permute(2, 0, 1).float() / 255.0
 
 
+def contrasting_colour(texture: torch.Tensor, pos: Tuple[float, float], radius: float = 0.1):
+    """The one of red, blue, black and white farthest from the texture's mean colour around ``pos``."""
+    _, ht, wt = texture.shape
+    cx, cy = int(pos[0] * wt), int((1 - pos[1]) * ht)
+    r = max(1, int(radius * wt))
+    patch = texture[:, max(0, cy - r):cy + r + 1, max(0, cx - r):cx + r + 1].reshape(3, -1).mean(1)
+    options = torch.tensor([[0.9, 0.05, 0.05], [0.05, 0.1, 0.9], [0.02, 0.02, 0.02], [0.98, 0.98, 0.98]])
+    best = int((options - patch).norm(dim=1).argmax())
+    return tuple(float(c) for c in options[best])
+
+
 def visible_texture_centre(maps, atlas, cells: int = 8) -> Tuple[float, float]:
     """``(u, v)`` centre of the texture cell seen most often on target object pixels."""
     s, x0 = atlas.size, atlas.size + atlas.gap
@@ -98,7 +109,7 @@ def visible_texture_centre(maps, atlas, cells: int = 8) -> Tuple[float, float]:
 
 def run(checkpoint: str, out: str, text: Optional[str] = "HOGAN 2022", logo_path: Optional[str] = None,
         pos: Optional[Sequence[float]] = None, scale: float = 0.4, seed: int = 0, num_targets: int = 3,
-        device: str = "cpu", color=(0.9, 0.05, 0.05), method: str = "hogan") -> dict:
+        device: str = "cpu", color=None, method: str = "hogan") -> dict:
     """Run the editor; returns the written paths and the change inside/outside the object.
 
     ``method="coarse"`` uses the no-learning baseline (the rasterizer's rendering over the
@@ -124,6 +135,8 @@ def run(checkpoint: str, out: str, text: Optional[str] = "HOGAN 2022", logo_path
             raise FileNotFoundError(f"cannot read the logo {logo_path}")
         logo = cv2.cvtColor(logo, cv2.COLOR_BGRA2RGBA if logo.shape[2] == 4 else cv2.COLOR_BGR2RGB)
         text = None
+    if color is None:
+        color = contrasting_colour(texture, tuple(pos))
     edited = edit_texture_image(texture, text=text, logo=logo, pos=tuple(pos), scale=scale, color=color)
     n = len(tgts)
     after = model.generate(batch, method=method, object_texture=edited[None].expand(n, -1, -1, -1).to(model.device))
@@ -155,7 +168,8 @@ def main(argv=None) -> int:
     g.add_argument("--image", default=None, help="a logo image (PNG, alpha respected) to paste")
     p.add_argument("--pos", nargs=2, type=float, default=None, metavar=("U", "V"), help="centre in texture uv")
     p.add_argument("--scale", type=float, default=0.4, help="width as a fraction of the texture width")
-    p.add_argument("--color", nargs=3, type=float, default=(0.9, 0.05, 0.05), metavar=("R", "G", "B"))
+    p.add_argument("--color", nargs=3, type=float, default=None, metavar=("R", "G", "B"),
+                   help="text colour in [0, 1] (default: red, blue, black or white, whichever contrasts most)")
     p.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT)
     p.add_argument("--out", default="outputs/edit_texture")
     p.add_argument("--seed", type=int, default=0)
@@ -165,7 +179,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     text = args.text if args.text is not None or args.image is not None else "HOGAN 2022"
     res = run(args.checkpoint, args.out, text=text if args.image is None else None, logo_path=args.image, pos=args.pos,
-              scale=args.scale, seed=args.seed, num_targets=args.targets, device=args.device, color=tuple(args.color),
+              scale=args.scale, seed=args.seed, num_targets=args.targets, device=args.device, color=tuple(args.color) if args.color else None,
               method=args.method)
     print(f"[hogan] edit at uv {res['pos'][0]:.2f}, {res['pos'][1]:.2f}; mean change {res['change_in_object']:.3f} on the "
           f"object vs {res['change_in_background']:.4f} on the background")
