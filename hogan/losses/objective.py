@@ -69,11 +69,9 @@ class LossConfig:
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> "LossConfig":
-        valid = [f.name for f in dataclasses.fields(cls)]
-        unknown = sorted(set(values) - set(valid))
-        if unknown:
-            raise ValueError(f"unknown LossConfig keys {unknown}; valid keys are {valid}")
-        return cls(**dict(values))
+        from hogan.utils.config import config_from_dict
+
+        return config_from_dict(cls, values)
 
     def to_dict(self) -> Dict[str, Any]:
         return dataclasses.asdict(self)

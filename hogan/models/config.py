@@ -27,6 +27,8 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Dict, Mapping
 
+from hogan.utils.config import config_from_dict  # noqa: E402  (re-exported)
+
 __all__ = [
     "SAMPLER_KINDS",
     "UNetConfig",
@@ -59,15 +61,33 @@ def _check_non_negative(obj, *names: str) -> None:
             raise ValueError(f"{type(obj).__name__}.{name} must be a non-negative int, got {value!r}")
 
 
-def config_from_dict(cls, values: Mapping[str, Any]):
-    """Build the dataclass ``cls`` from a mapping; unknown keys are an error listing the valid ones."""
-    if not isinstance(values, Mapping):
-        raise TypeError(f"{cls.__name__} values must be a mapping, got {type(values).__name__}")
-    valid = [f.name for f in dataclasses.fields(cls)]
-    unknown = sorted(set(values) - set(valid))
-    if unknown:
-        raise ValueError(f"unknown {cls.__name__} keys {unknown}; valid keys are {valid}")
-    return cls(**dict(values))
+class _PresetConfig:
+    """``preset(name, **overrides)`` and ``from_dict`` (with an optional ``preset`` key) for configs
+    whose presets live in the class attribute ``_presets``."""
+
+    _presets: Dict[str, Dict[str, Any]] = {}
+    _kind = "config"
+
+    @classmethod
+    def preset(cls, name: str, **overrides):
+        """The named width preset (``"paper"`` or ``"cpu"``) with field overrides."""
+        if name not in cls._presets:
+            raise ValueError(f"unknown {cls._kind} preset {name!r}; choose from {sorted(cls._presets)}")
+        values = dict(cls._presets[name])
+        values.update(overrides)
+        return config_from_dict(cls, values)
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]):
+        """From a mapping; a ``preset`` key selects the starting preset. Unknown keys are errors."""
+        values = dict(values)
+        preset = values.pop("preset", None)
+        if preset is not None:
+            return cls.preset(preset, **values)
+        return config_from_dict(cls, values)
+
+    def to_dict(self) -> Dict[str, Any]:
+        return dataclasses.asdict(self)
 
 
 @dataclass(frozen=True)
@@ -258,7 +278,7 @@ class FusionConfig:
 
 
 @dataclass(frozen=True)
-class GeneratorConfig:
+class GeneratorConfig(_PresetConfig):
     """The whole generator: widths, input channels and the ablation switches of paper §4.4.
 
     Attributes:
@@ -353,30 +373,10 @@ class GeneratorConfig:
                           max_channels=top, n_down=self.n_down, n_res=self.n_res, n_spade_res=0,
                           skips=True, edge_kernel=self.edge_kernel)
 
-    @classmethod
-    def preset(cls, name: str, **overrides) -> "GeneratorConfig":
-        """The named width preset (``"paper"`` or ``"cpu"``) with field overrides."""
-        if name not in GENERATOR_PRESETS:
-            raise ValueError(f"unknown generator preset {name!r}; choose from {sorted(GENERATOR_PRESETS)}")
-        values = dict(GENERATOR_PRESETS[name])
-        values.update(overrides)
-        return config_from_dict(cls, values)
-
-    @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> "GeneratorConfig":
-        """From a mapping; a ``preset`` key selects the starting preset. Unknown keys are errors."""
-        values = dict(values)
-        preset = values.pop("preset", None)
-        if preset is not None:
-            return cls.preset(preset, **values)
-        return config_from_dict(cls, values)
-
-    def to_dict(self) -> Dict[str, Any]:
-        return dataclasses.asdict(self)
 
 
 @dataclass(frozen=True)
-class DiscriminatorConfig:
+class DiscriminatorConfig(_PresetConfig):
     """Conditional PatchGAN (reference §5.1).
 
     ``n_down`` conv4x4 stride-2 layers (the first without norm) then ``n_extra`` conv4x4 stride-1
@@ -410,25 +410,6 @@ class DiscriminatorConfig:
             size *= 2
         return size
 
-    @classmethod
-    def preset(cls, name: str, **overrides) -> "DiscriminatorConfig":
-        """The named width preset (``"paper"`` or ``"cpu"``) with field overrides."""
-        if name not in DISCRIMINATOR_PRESETS:
-            raise ValueError(f"unknown discriminator preset {name!r}; choose from {sorted(DISCRIMINATOR_PRESETS)}")
-        values = dict(DISCRIMINATOR_PRESETS[name])
-        values.update(overrides)
-        return config_from_dict(cls, values)
-
-    @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> "DiscriminatorConfig":
-        values = dict(values)
-        preset = values.pop("preset", None)
-        if preset is not None:
-            return cls.preset(preset, **values)
-        return config_from_dict(cls, values)
-
-    def to_dict(self) -> Dict[str, Any]:
-        return dataclasses.asdict(self)
 
 
 GENERATOR_PRESETS: Dict[str, Dict[str, Any]] = {
@@ -444,3 +425,6 @@ DISCRIMINATOR_PRESETS: Dict[str, Dict[str, Any]] = {
     "paper": dict(base_channels=64, max_channels=512, n_down=4, n_extra=1),
     "cpu": dict(base_channels=8, max_channels=64, n_down=3, n_extra=1),
 }
+
+GeneratorConfig._presets, GeneratorConfig._kind = GENERATOR_PRESETS, "generator"
+DiscriminatorConfig._presets, DiscriminatorConfig._kind = DISCRIMINATOR_PRESETS, "discriminator"

@@ -14,18 +14,14 @@ from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
 
 import yaml
 
+from hogan.utils.config import config_from_dict
+
 __all__ = ["DataConfig", "ModelConfig", "OptimConfig", "TrainConfig", "ExperimentConfig", "load_config",
            "apply_overrides"]
 
 
 def _from_dict(cls, values: Mapping[str, Any], where: str):
-    if not isinstance(values, Mapping):
-        raise TypeError(f"{where} must be a mapping, got {type(values).__name__}")
-    valid = [f.name for f in dataclasses.fields(cls)]
-    unknown = sorted(set(values) - set(valid))
-    if unknown:
-        raise ValueError(f"unknown config keys {[f'{where}.{k}' for k in unknown]}; valid keys of {where}: {valid}")
-    return cls(**dict(values))
+    return config_from_dict(cls, values, where)
 
 
 @dataclass(frozen=True)
