@@ -386,12 +386,13 @@ def _visible(face: torch.Tensor, z: torch.Tensor, xy: torch.Tensor, frag: Fragme
 
 def _surface_points(verts: torch.Tensor, faces: torch.Tensor, face: torch.Tensor, bary: torch.Tensor):
     """Camera-space points ``sum_k bary_k V[faces[face, k]]``: ``(B, N, 3)`` (0 where face < 0)."""
-    bsz = verts.shape[0]
     corners = faces[face.clamp_min(0)]  # (B, N, 3)
-    flat = corners.reshape(bsz, -1)
-    pts = torch.gather(verts, 1, flat[..., None].expand(-1, -1, 3)).view(bsz, -1, 3, 3)
-    out = (pts * bary[..., None]).sum(2)
-    return torch.where((face >= 0)[..., None], out, torch.zeros_like(out))
+    out = None
+    for k in range(3):  # explicit corner sum: a strided reduction over a size-3 axis is slow on CPU
+        vk = torch.gather(verts, 1, corners[..., k:k + 1].expand(-1, -1, 3))
+        term = vk * bary[..., k:k + 1]
+        out = term if out is None else out.add_(term)
+    return out * (face >= 0)[..., None].to(out.dtype)
 
 
 def _pixel_tables(frag: Fragments):
@@ -492,9 +493,10 @@ def build_surface_maps(
         def from_atlas(frag: Fragments):
             face, bary = _pixel_tables(frag)
             fc = face.clamp_min(0)
-            uv = (corner_uv[fc] * bary[..., None]).sum(2)  # (B, HW, 2) atlas pixel coords
+            cuv = corner_uv[fc]  # (B, HW, 3, 2)
+            uv = cuv[:, :, 0] * bary[..., 0:1] + cuv[:, :, 1] * bary[..., 1:2] + cuv[:, :, 2] * bary[..., 2:3]
             fg = (face >= 0)[..., None]
-            uv = torch.where(fg, uv, torch.zeros_like(uv))
+            uv = uv * fg.to(uv.dtype)  # atlas pixel coords, 0 on background
             img = sample_at(texture_u, uv.view(bsz, height, width, 2))
             img = img * fg.view(bsz, 1, height, width).to(img.dtype)
             topo = torch.where(fg, code[fc], torch.zeros(1, device=dev)).view(bsz, height, width, 4).permute(0, 3, 1, 2)
