@@ -2,8 +2,8 @@
 
 python benchmarks/bench_render.py [--batch 8] [--size 256] [--device cpu|cuda] [--repeats 10]
 
-Scene: a hand-like mesh (the procedural hand, re-meshed count printed) plus a procedural object
-decimated to about 3,000 faces, posed in front of the camera with per-sample jitter. Prints ms per
+Scene: a hand-like mesh (``--hand mano1538``: a MANO-topology stand-in with 1,538 faces, or
+``--hand procedural``: our hand, 1,918 faces) plus the procedural mug (2,944 faces; ``--obj-faces`` decimates), posed in front of the camera with per-sample jitter. Prints ms per
 batch (median of ``--repeats``) and the peak memory of the process (CPU: max RSS growth; CUDA:
 ``max_memory_allocated``).
 """
@@ -15,13 +15,31 @@ import time
 import torch
 
 
-def scene(batch: int, size: int, device: str, obj_faces: int):
+def make_hand(kind: str):
+    """``procedural``: our hand (1,918 faces); ``mano1538``: a MANO-topology stand-in (778 v, 1,538 f,
+    the synthetic MANO file of the tests, UVs from xatlas) to time MANO-sized meshes."""
     from hogan.hand import load_hand_model
+
+    if kind == "procedural":
+        return load_hand_model("procedural")
+    import os
+    import sys
+    import tempfile
+
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tests", "hand"))
+    from mano_fixture import write_fake_mano_pkl
+
+    folder = tempfile.mkdtemp()
+    write_fake_mano_pkl(os.path.join(folder, "MANO_RIGHT.pkl"))
+    return load_hand_model(os.path.join(folder, "MANO_RIGHT.pkl"))
+
+
+def scene(batch: int, size: int, device: str, obj_faces: int, hand_kind: str = "procedural"):
     from hogan.objects.procedural import load_procedural_object
     from hogan.pipeline import GeometryPipeline
 
-    hand = load_hand_model("procedural")
-    obj = load_procedural_object("mustard_bottle", max_faces=obj_faces)
+    hand = make_hand(hand_kind)
+    obj = load_procedural_object("mug", max_faces=obj_faces)
     pipe = GeometryPipeline(hand, {obj.name: obj}, atlas_size=size, device=device)
     g = torch.Generator().manual_seed(0)
     f = 2.2 * size
@@ -63,10 +81,11 @@ def main():
     p.add_argument("--device", default="cpu")
     p.add_argument("--repeats", type=int, default=10)
     p.add_argument("--obj-faces", type=int, default=3000)
+    p.add_argument("--hand", default="mano1538", choices=["mano1538", "procedural"])
     args = p.parse_args()
     from hogan.render import project, rasterize
 
-    pipe, batch, hand, obj = scene(args.batch, args.size, args.device, args.obj_faces)
+    pipe, batch, hand, obj = scene(args.batch, args.size, args.device, args.obj_faces, args.hand)
     verts = pipe.pose(batch["src"])
     scr = project(verts, batch["src"]["K"].to(args.device))
     faces = pipe.atlas.faces
