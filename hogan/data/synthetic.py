@@ -180,9 +180,9 @@ class SurfaceSDF:
         cross = torch.linalg.cross(b - a, c - a)
         area = cross.norm(dim=1)
         normal = cross / area.clamp_min(1e-18)[:, None]
-        # Outward orientation: flip all normals if the signed volume is negative.
+        # Outward orientation: flip all normals (and face cross products) if the signed volume is negative.
         if float((a * cross).sum()) < 0:
-            normal = -normal
+            normal, cross = -normal, -cross
         g = torch.Generator().manual_seed(seed)
         idx = torch.multinomial(area / area.sum(), num_samples, replacement=True, generator=g)
         r1 = torch.rand(num_samples, generator=g, dtype=torch.float64).sqrt()
@@ -191,7 +191,7 @@ class SurfaceSDF:
         self.points = torch.cat([pts, v]).float()  # vertices too, so corners are sampled
         vn = torch.zeros_like(v)
         for k in range(3):
-            vn.index_add_(0, f[:, k], cross if float((a * cross).sum()) >= 0 else -cross)
+            vn.index_add_(0, f[:, k], cross)
         vn = F.normalize(vn, dim=1)
         self.normals = torch.cat([normal[idx], vn]).float()
         self.lo = v.min(0).values.float()

@@ -165,6 +165,14 @@ class BackgroundStreamConfig:
                           edge_kernel=self.edge_kernel)
 
 
+def _spade_unet(c) -> UNetConfig:
+    """The SPADE U-Net of the object and hand streams (SPADE only with ``c.use_topology``)."""
+    return UNetConfig(in_channels=3, out_channels=3, cond_channels=c.topo_channels if c.use_topology else 0,
+                      base_channels=c.base_channels, max_channels=c.max_channels, n_down=c.n_down, n_res=c.n_res,
+                      n_spade_res=c.n_spade_res if c.use_topology else 0, spade_hidden=c.spade_hidden, skips=True,
+                      edge_kernel=c.edge_kernel)
+
+
 @dataclass(frozen=True)
 class ObjectStreamConfig:
     """Object stream: SPADE U-Net on the coarse object rendering, modulated by the object topology.
@@ -189,12 +197,7 @@ class ObjectStreamConfig:
         _check_non_negative(self, "n_down", "n_res", "n_spade_res")
 
     def unet(self) -> UNetConfig:
-        return UNetConfig(in_channels=3, out_channels=3,
-                          cond_channels=self.topo_channels if self.use_topology else 0,
-                          base_channels=self.base_channels, max_channels=self.max_channels,
-                          n_down=self.n_down, n_res=self.n_res,
-                          n_spade_res=self.n_spade_res if self.use_topology else 0,
-                          spade_hidden=self.spade_hidden, skips=True, edge_kernel=self.edge_kernel)
+        return _spade_unet(self)
 
 
 @dataclass(frozen=True)
@@ -249,12 +252,7 @@ class HandStreamConfig:
             raise TypeError(f"HandStreamConfig.sampler must be a SamplerConfig, got {type(self.sampler).__name__}")
 
     def unet(self) -> UNetConfig:
-        return UNetConfig(in_channels=3, out_channels=3,
-                          cond_channels=self.topo_channels if self.use_topology else 0,
-                          base_channels=self.base_channels, max_channels=self.max_channels,
-                          n_down=self.n_down, n_res=self.n_res,
-                          n_spade_res=self.n_spade_res if self.use_topology else 0,
-                          spade_hidden=self.spade_hidden, skips=True, edge_kernel=self.edge_kernel)
+        return _spade_unet(self)
 
 
 @dataclass(frozen=True)

@@ -86,11 +86,7 @@ def build_pair_dataset(cfg: ExperimentConfig, split: str = "train", mode: str = 
     from hogan.data import PairDataset, build_dataset
 
     args = dict(cfg.data.args)
-    if cfg.data.name == "synthetic":
-        args.setdefault("image_size", cfg.data.image_size)
-        args.setdefault("progress", True)
-    else:
-        args.setdefault("image_size", cfg.data.image_size)
+    args.setdefault("image_size", cfg.data.image_size)
     base = build_dataset(cfg.data.name, split=split, **args)
     if getattr(base, "image_size", cfg.data.image_size) != cfg.data.image_size:
         raise ValueError(f"data.image_size={cfg.data.image_size} but the dataset has {base.image_size}")
