@@ -97,7 +97,8 @@ def main(argv=None) -> int:
     suite = MetricSuite(device=args.device, protocol=protocol,
                         stats_cache_dir=os.path.join(args.out, "fid_stats"))
     img_dir = os.path.join(args.out, "images")
-    os.makedirs(img_dir, exist_ok=True)
+    if not args.no_images:
+        os.makedirs(img_dir, exist_ok=True)
     from tqdm import tqdm
 
     k = 0
@@ -128,7 +129,10 @@ def main(argv=None) -> int:
     print(f"[hogan] {args.method} on {protocol['name']}: {shown}")
     for name, why in unavailable.items():
         print(f"[hogan] {name} unavailable: {why}")
-    print(f"[hogan] wrote {args.out}/metrics.json and {k} pairs of images to {img_dir}")
+    if args.no_images:
+        print(f"[hogan] wrote {args.out}/metrics.json ({k} pairs, no images: --no-images)")
+    else:
+        print(f"[hogan] wrote {args.out}/metrics.json and {k} pairs of images to {img_dir}")
     return 0
 
 

@@ -88,8 +88,8 @@ class HOGANInference:
             output = self.generator(inputs)
             image = output.image.float().clamp(-1, 1)
         elif method == "coarse":
-            fg = maps.mask_fg_tgt
-            image = maps.coarse_tgt * fg + inputs.src_image * (1 - fg)
+            from hogan.models.generator import coarse_composite
+            image = coarse_composite(inputs, inputs.tgt)
         else:
             image = inputs.src_image.clone()
         return {"image": image, "inputs": inputs, "maps": maps, "output": output}

@@ -30,9 +30,11 @@ from hogan.models.generator import (
     GeneratorOutput,
     SingleStreamGenerator,
     build_generator,
+    coarse_composite,
     fuse,
     register_generator,
 )
+from hogan.models.fill import push_pull_fill
 from hogan.models.inputs import GeneratorInputs, PoseMaps, make_dummy_inputs, pose_condition, pose_condition_channels
 from hogan.models.sampler import (
     SAMPLERS,
@@ -53,10 +55,11 @@ __all__ = [
     "SamplerConfig", "UNetConfig",
     "PatchDiscriminator",
     "GENERATORS", "FusionHeads", "Generator", "GeneratorOutput", "SingleStreamGenerator", "build_generator",
-    "fuse", "register_generator",
+    "coarse_composite", "fuse", "register_generator",
     "GeneratorInputs", "PoseMaps", "make_dummy_inputs", "pose_condition", "pose_condition_channels",
     "SAMPLERS", "AttentionSampler", "BilinearSampler", "FeatureSampler", "NoSampler", "build_sampler",
     "register_sampler",
     "SPADE", "AdaptiveNorm",
     "BackgroundStream", "HandStream", "HandStreamOutput", "ObjectStream",
+    "push_pull_fill",
 ]

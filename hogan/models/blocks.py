@@ -114,6 +114,9 @@ class UNet(nn.Module):
             for l in reversed(range(c.n_down)))
         self.head = nn.Sequential(nn.Conv2d(c.base_channels, c.out_channels, k, padding=k // 2), nn.Tanh())
         init_weights(self)
+        if c.residual:
+            # Identity at initialisation: the network starts from its base image and learns the change.
+            nn.init.zeros_(self.head[0].weight)
 
     @property
     def num_stages(self) -> int:
@@ -156,7 +159,27 @@ class UNet(nn.Module):
             x = up(x, skips[level] if self.config.skips else None)
         return x
 
-    def forward(self, x: torch.Tensor, cond: Optional[torch.Tensor] = None) -> Tuple[torch.Tensor, torch.Tensor]:
+    def to_image(self, features: torch.Tensor, base: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """The output image from the last decoder features ``(B, base_channels, H, W)``.
+
+        Plain: ``tanh(conv(features))``. With ``config.residual`` the conv predicts a change of
+        ``base`` (``(B, out_channels, H, W)`` in [-1, 1]) in tanh space:
+        ``tanh(atanh(clamp(base, -1 + 1e-3, 1 - 1e-3)) + conv(features))``, so a zero conv
+        returns ``base`` (to 1e-3) and the result stays in (-1, 1).
+        """
+        if not self.config.residual:
+            return self.head(features)
+        if base is None:
+            raise ValueError("this UNet is residual (config.residual=True): to_image needs the base image")
+        if base.shape[1] != self.config.out_channels or base.shape[-2:] != features.shape[-2:]:
+            raise ValueError(f"residual base must be (B, {self.config.out_channels}, "
+                             f"{features.shape[-2]}, {features.shape[-1]}), got {tuple(base.shape)}")
+        eps = 1e-3
+        return torch.tanh(torch.atanh(base.clamp(-1 + eps, 1 - eps)) + self.head[0](features))
+
+    def forward(self, x: torch.Tensor, cond: Optional[torch.Tensor] = None,
+                base: Optional[torch.Tensor] = None) -> Tuple[torch.Tensor, torch.Tensor]:
+        """See the class docstring; ``base`` is the residual base image (only with ``config.residual``)."""
         self.check_input(x, cond, type(self).__name__ + " input")
         h = self.encode_stem(x)
         skips: List[torch.Tensor] = [h]
@@ -165,4 +188,4 @@ class UNet(nn.Module):
             if i < self.config.n_down - 1:
                 skips.append(h)
         features = self.decode(h, skips)
-        return self.head(features), features
+        return self.to_image(features, base), features

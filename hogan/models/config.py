@@ -19,7 +19,10 @@ Presets (``GENERATOR_PRESETS`` / ``DISCRIMINATOR_PRESETS``):
   to 64 channels, two bottleneck blocks (one with SPADE), 3x3 stem / output / mask convs, SPADE
   and attention hidden width 16; PatchGAN with ndf 8 and three stride-2 layers. About 1.3 M
   generator parameters; one full training step at 128x128, batch 4, takes about half a second
-  on two otherwise idle cores (see the benchmark).
+  on two otherwise idle cores (see the benchmark). It also sets ``refine_coarse=True``: the
+  streams refine the geometry's coarse images instead of redrawing them (see
+  :class:`GeneratorConfig`), which a network this small needs to beat the coarse rendering
+  within a CPU budget; ``model.generator.refine_coarse=false`` gives the official formulation.
 """
 from __future__ import annotations
 
@@ -109,6 +112,8 @@ class UNetConfig:
         spade_hidden: width of SPADE's shared condition conv.
         skips: U-Net skip connections (False gives the ResNet encoder-decoder of the background).
         edge_kernel: odd kernel of the full-resolution stem and output convs (7 officially).
+        residual: the output conv predicts a change of a given base image instead of the image
+            (see :meth:`hogan.models.blocks.UNet.to_image`); its weights start at zero.
     """
 
     in_channels: int = 3
@@ -122,6 +127,7 @@ class UNetConfig:
     spade_hidden: int = 128
     skips: bool = True
     edge_kernel: int = 7
+    residual: bool = False
 
     def __post_init__(self):
         _check_positive(self, "in_channels", "out_channels", "base_channels", "max_channels",
@@ -145,6 +151,10 @@ class BackgroundStreamConfig:
 
     Fields as in :class:`UNetConfig` (no SPADE). ``skips`` adds U-Net skip connections so that the
     known background can pass at full resolution (off = the official ResNet generator).
+    ``keep_known`` returns the known source pixels unchanged and fills only the hole, with a
+    learned change (residual U-Net head) of a parameter-free push-pull fill
+    (:func:`hogan.models.fill.push_pull_fill`): ``I_b = src * bg_mask + net(fill) * (1 - bg_mask)``
+    (off = the network's output everywhere).
     """
 
     base_channels: int = 64
@@ -153,6 +163,7 @@ class BackgroundStreamConfig:
     n_res: int = 6
     edge_kernel: int = 7
     skips: bool = False
+    keep_known: bool = False
 
     def __post_init__(self):
         _check_positive(self, "base_channels", "max_channels")
@@ -162,7 +173,7 @@ class BackgroundStreamConfig:
         return UNetConfig(in_channels=4, out_channels=3, cond_channels=0,
                           base_channels=self.base_channels, max_channels=self.max_channels,
                           n_down=self.n_down, n_res=self.n_res, n_spade_res=0, skips=self.skips,
-                          edge_kernel=self.edge_kernel)
+                          edge_kernel=self.edge_kernel, residual=self.keep_known)
 
 
 def _spade_unet(c) -> UNetConfig:
@@ -170,7 +181,7 @@ def _spade_unet(c) -> UNetConfig:
     return UNetConfig(in_channels=3, out_channels=3, cond_channels=c.topo_channels if c.use_topology else 0,
                       base_channels=c.base_channels, max_channels=c.max_channels, n_down=c.n_down, n_res=c.n_res,
                       n_spade_res=c.n_spade_res if c.use_topology else 0, spade_hidden=c.spade_hidden, skips=True,
-                      edge_kernel=c.edge_kernel)
+                      edge_kernel=c.edge_kernel, residual=c.residual)
 
 
 @dataclass(frozen=True)
@@ -178,7 +189,8 @@ class ObjectStreamConfig:
     """Object stream: SPADE U-Net on the coarse object rendering, modulated by the object topology.
 
     ``use_topology=False`` is the "no object topology" ablation: no SPADE layers, plain norm.
-    ``topo_channels`` is the channel count of ``PoseMaps.topo_obj``; the other fields as in
+    ``topo_channels`` is the channel count of ``PoseMaps.topo_obj``; ``residual`` makes the
+    U-Net predict a change of its input ``coarse * mask_obj``; the other fields as in
     :class:`UNetConfig`.
     """
 
@@ -191,6 +203,7 @@ class ObjectStreamConfig:
     n_spade_res: int = 3
     spade_hidden: int = 128
     edge_kernel: int = 7
+    residual: bool = False
 
     def __post_init__(self):
         _check_positive(self, "topo_channels", "base_channels", "max_channels", "spade_hidden")
@@ -231,7 +244,8 @@ class HandStreamConfig:
     ``n_res`` bottleneck blocks (``n_down + n_res`` samplers; 9 in the paper layout).
     ``use_topology=False`` is the "no hand topology" ablation (no SPADE in either branch).
     ``topo_channels`` is the channel count of ``PoseMaps.topo_hand``; ``sampler`` configures every
-    sampler; the other fields as in :class:`UNetConfig`.
+    sampler; ``residual`` makes each branch predict a change of its input (the masked coarse target
+    / the masked source hand); the other fields as in :class:`UNetConfig`.
     """
 
     topo_channels: int = 3
@@ -244,6 +258,7 @@ class HandStreamConfig:
     spade_hidden: int = 128
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
     edge_kernel: int = 7
+    residual: bool = False
 
     def __post_init__(self):
         _check_positive(self, "topo_channels", "base_channels", "max_channels", "spade_hidden")
@@ -262,17 +277,25 @@ class FusionConfig:
     Attributes:
         hand_channels, object_channels, background_channels: last-layer feature widths.
         kernel_size: odd kernel of the two mask convolutions (7 in the official code).
+        mask_prior: the convolutions predict a correction of the rendered masks' logits:
+            ``M = sigmoid(conv(f) + g * (2 * m - 1))`` with ``m`` the rendered visible-hand /
+            hand-object mask and ``g`` a learned scalar starting at ``prior_gain``.
+        prior_gain: initial ``g`` (4 gives 0.98 / 0.02 at initialisation).
     """
 
     hand_channels: int = 64
     object_channels: int = 64
     background_channels: int = 64
     kernel_size: int = 7
+    mask_prior: bool = False
+    prior_gain: float = 4.0
 
     def __post_init__(self):
         _check_positive(self, "hand_channels", "object_channels", "background_channels", "kernel_size")
         if self.kernel_size % 2 != 1:
             raise ValueError(f"FusionConfig.kernel_size must be odd, got {self.kernel_size}")
+        if not (isinstance(self.prior_gain, (int, float)) and self.prior_gain > 0):
+            raise ValueError(f"FusionConfig.prior_gain must be a positive number, got {self.prior_gain!r}")
 
 
 @dataclass(frozen=True)
@@ -291,6 +314,13 @@ class GeneratorConfig(_PresetConfig):
             paper Table 5 (False).
         background_skips: U-Net skips in the background stream (False = the official ResNet
             generator, whose 8x bottleneck blurs the known background).
+        refine_coarse: every stream refines what the geometry already gives instead of drawing
+            from scratch: the object and hand U-Nets predict a change of their (masked coarse /
+            source) input image, the background keeps the known source pixels and inpaints only
+            the hole, the fusion masks correct the rendered masks, and the single-stream baseline
+            predicts a change of the ``coarse`` baseline image. Off = the official formulation.
+            A small network on a short CPU budget cannot learn to copy the warped texture
+            through its bottleneck; this is why the ``cpu`` preset turns it on (see README).
         single_stream_width_mult: width multiplier of the single-stream U-Net, chosen so that its
             parameter count is comparable to the split generator's (within ~10% for both presets).
         fusion_kernel: kernel of the two mask convolutions.
@@ -312,6 +342,7 @@ class GeneratorConfig(_PresetConfig):
     sampler_hidden: int = 128
     split_and_combine: bool = True
     background_skips: bool = False
+    refine_coarse: bool = False
     single_stream_width_mult: float = 2.3
     fusion_kernel: int = 7
     edge_kernel: int = 7
@@ -346,21 +377,23 @@ class GeneratorConfig(_PresetConfig):
                     n_res=self.n_res, edge_kernel=self.edge_kernel)
 
     def background_stream(self) -> BackgroundStreamConfig:
-        return BackgroundStreamConfig(skips=self.background_skips, **self._widths())
+        return BackgroundStreamConfig(skips=self.background_skips, keep_known=self.refine_coarse, **self._widths())
 
     def object_stream(self) -> ObjectStreamConfig:
         return ObjectStreamConfig(topo_channels=self.obj_topo_channels, use_topology=self.object_topology,
-                                  n_spade_res=self.n_spade_res, spade_hidden=self.spade_hidden, **self._widths())
+                                  n_spade_res=self.n_spade_res, spade_hidden=self.spade_hidden,
+                                  residual=self.refine_coarse, **self._widths())
 
     def hand_stream(self) -> HandStreamConfig:
         return HandStreamConfig(topo_channels=self.hand_topo_channels, use_topology=self.hand_topology,
                                 n_spade_res=self.n_spade_res, spade_hidden=self.spade_hidden,
                                 sampler=SamplerConfig(self.sampler, self.sampler_kernel, self.sampler_hidden),
-                                **self._widths())
+                                residual=self.refine_coarse, **self._widths())
 
     def fusion(self) -> FusionConfig:
         return FusionConfig(hand_channels=self.base_channels, object_channels=self.base_channels,
-                            background_channels=self.base_channels, kernel_size=self.fusion_kernel)
+                            background_channels=self.base_channels, kernel_size=self.fusion_kernel,
+                            mask_prior=self.refine_coarse)
 
     def single_stream(self) -> UNetConfig:
         """The single-stream baseline: a plain U-Net on all inputs concatenated (see generator.py)."""
@@ -369,7 +402,7 @@ class GeneratorConfig(_PresetConfig):
         top = max(base, round(self.max_channels * self.single_stream_width_mult))
         return UNetConfig(in_channels=in_channels, out_channels=3, cond_channels=0, base_channels=base,
                           max_channels=top, n_down=self.n_down, n_res=self.n_res, n_spade_res=0,
-                          skips=True, edge_kernel=self.edge_kernel)
+                          skips=True, edge_kernel=self.edge_kernel, residual=self.refine_coarse)
 
 
 
@@ -416,7 +449,7 @@ GENERATOR_PRESETS: Dict[str, Dict[str, Any]] = {
                   single_stream_width_mult=2.3),
     "cpu": dict(base_channels=8, max_channels=64, n_down=3, n_res=2, n_spade_res=1,
                 spade_hidden=16, sampler_kernel=5, sampler_hidden=16, fusion_kernel=3, edge_kernel=3,
-                single_stream_width_mult=2.4),
+                single_stream_width_mult=2.4, refine_coarse=True),
 }
 
 DISCRIMINATOR_PRESETS: Dict[str, Dict[str, Any]] = {

@@ -22,7 +22,7 @@ from hogan.models.config import FusionConfig, GeneratorConfig
 from hogan.models.inputs import GeneratorInputs
 from hogan.models.streams import BackgroundStream, HandStream, ObjectStream
 
-__all__ = ["GENERATORS", "register_generator", "build_generator", "fuse", "FusionHeads",
+__all__ = ["GENERATORS", "register_generator", "build_generator", "fuse", "FusionHeads", "coarse_composite",
            "GeneratorOutput", "Generator", "SingleStreamGenerator"]
 
 GENERATORS: Dict[str, Type[nn.Module]] = {}
@@ -60,8 +60,10 @@ def fuse(I_h: torch.Tensor, I_o: torch.Tensor, I_b: torch.Tensor, M_h: torch.Ten
 class FusionHeads(nn.Module):
     """The two mask convolutions: ``M_h = sigmoid(conv(f_h))``, ``M_f = sigmoid(conv([f_h, f_o, f_b]))``.
 
-    Forward: last-layer features of the hand, object and background streams, ``(B, C_*, H, W)``.
-    Returns ``(M_h, M_f)``, each ``(B, 1, H, W)`` in (0, 1).
+    Forward: last-layer features of the hand, object and background streams, ``(B, C_*, H, W)``;
+    with ``config.mask_prior`` also the rendered visible-hand mask ``mask_hand`` and hand-object
+    mask ``mask_fg`` (``(B, 1, H, W)`` in [0, 1]), whose logits ``g * (2m - 1)`` (``g`` learned)
+    are added to the convolutions'. Returns ``(M_h, M_f)``, each ``(B, 1, H, W)`` in (0, 1).
     """
 
     def __init__(self, config: FusionConfig = FusionConfig()):
@@ -72,11 +74,19 @@ class FusionHeads(nn.Module):
         self.foreground = nn.Conv2d(c.hand_channels + c.object_channels + c.background_channels, 1,
                                     c.kernel_size, padding=pad)
         init_weights(self)
+        if c.mask_prior:
+            self.prior_gain = nn.Parameter(torch.tensor(float(c.prior_gain)))
 
-    def forward(self, f_h: torch.Tensor, f_o: torch.Tensor, f_b: torch.Tensor):
-        m_h = torch.sigmoid(self.hand(f_h))
-        m_f = torch.sigmoid(self.foreground(torch.cat([f_h, f_o, f_b], 1)))
-        return m_h, m_f
+    def forward(self, f_h: torch.Tensor, f_o: torch.Tensor, f_b: torch.Tensor,
+                mask_hand: Optional[torch.Tensor] = None, mask_fg: Optional[torch.Tensor] = None):
+        l_h = self.hand(f_h)
+        l_f = self.foreground(torch.cat([f_h, f_o, f_b], 1))
+        if self.config.mask_prior:
+            if mask_hand is None or mask_fg is None:
+                raise ValueError("FusionHeads with mask_prior=True needs mask_hand and mask_fg")
+            l_h = l_h + self.prior_gain * (2 * mask_hand - 1)
+            l_f = l_f + self.prior_gain * (2 * mask_fg - 1)
+        return torch.sigmoid(l_h), torch.sigmoid(l_f)
 
 
 @dataclass(frozen=True)
@@ -153,13 +163,20 @@ class Generator(nn.Module):
         f_o, f_o_src = f_o_all[:b], f_o_all[b:]
         hand = self.hand(inputs.src_image, src.mask_hand, src.topo_hand, tgt.coarse, tgt.mask_hand,
                          tgt.topo_hand, tgt.flow, tgt.flow_valid)
-        M_h, M_f = self.fusion(hand.features, f_o, f_b)
-        M_h_src, M_f_src = self.fusion(hand.features_src, f_o_src, f_b)
+        M_h, M_f = self.fusion(hand.features, f_o, f_b, tgt.mask_hand, tgt.mask_fg)
+        M_h_src, M_f_src = self.fusion(hand.features_src, f_o_src, f_b, src.mask_hand, src.mask_fg)
         return GeneratorOutput(
             image=fuse(hand.image, I_o, I_b, M_h, M_f),
             image_src=fuse(hand.image_src, I_o_src, I_b, M_h_src, M_f_src),
             I_h=hand.image, I_o=I_o, I_b=I_b, M_h=M_h, M_f=M_f,
             I_h_src=hand.image_src, I_o_src=I_o_src, I_b_src=I_b, M_h_src=M_h_src, M_f_src=M_f_src)
+
+
+def coarse_composite(inputs: GeneratorInputs, maps) -> torch.Tensor:
+    """The no-learning image of one pose: ``maps.coarse`` inside the rendered hand-object mask,
+    the source image elsewhere; ``(B, 3, H, W)`` in [-1, 1] (the ``coarse`` baseline of test.py)."""
+    fg = maps.mask_fg
+    return maps.coarse * fg + inputs.src_image * (1 - fg)
 
 
 def single_stream_input(inputs: GeneratorInputs, maps) -> torch.Tensor:
@@ -174,7 +191,8 @@ class SingleStreamGenerator(nn.Module):
 
     The width is ``config.single_stream_width_mult`` times the streams' width, so its parameter
     count is comparable to :class:`Generator`'s. It reconstructs the source from the source pose
-    maps with the same weights. ``forward(inputs) -> GeneratorOutput`` with no stream fields.
+    maps with the same weights. With ``config.refine_coarse`` it predicts a change of
+    :func:`coarse_composite`. ``forward(inputs) -> GeneratorOutput`` with no stream fields.
     """
 
     def __init__(self, config: GeneratorConfig = GeneratorConfig(split_and_combine=False)):
@@ -186,5 +204,8 @@ class SingleStreamGenerator(nn.Module):
         _check_inputs(inputs, self.config)
         b = inputs.shape[0]
         x = torch.cat([single_stream_input(inputs, inputs.tgt), single_stream_input(inputs, inputs.src)])
-        images, _ = self.net(x)
+        base = None
+        if self.config.refine_coarse:
+            base = torch.cat([coarse_composite(inputs, inputs.tgt), coarse_composite(inputs, inputs.src)])
+        images, _ = self.net(x, base=base)
         return GeneratorOutput(image=images[:b], image_src=images[b:])

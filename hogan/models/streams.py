@@ -13,6 +13,7 @@ import torch.nn as nn
 
 from hogan.models.blocks import UNet
 from hogan.models.config import BackgroundStreamConfig, HandStreamConfig, ObjectStreamConfig
+from hogan.models.fill import push_pull_fill
 from hogan.models.sampler import build_sampler
 from hogan.utils.checks import check_tensor
 
@@ -28,7 +29,9 @@ class BackgroundStream(nn.Module):
     Forward:
         src_image: ``(B, 3, H, W)`` in [-1, 1]; bg_mask: ``(B, 1, H, W)`` in {0, 1}, 1 where the
         background is known. The network sees ``cat(src_image * bg_mask, bg_mask)``.
-        Returns ``(I_b, features)``: ``(B, 3, H, W)`` in [-1, 1] and ``(B, base, H, W)``.
+        Returns ``(I_b, features)``: ``(B, 3, H, W)`` in [-1, 1] and ``(B, base, H, W)``. With
+        ``config.keep_known`` ``I_b`` equals ``src_image`` where ``bg_mask`` is 1 and, in the hole, a
+        learned change of :func:`~hogan.models.fill.push_pull_fill` (exactly the fill at init).
     """
 
     def __init__(self, config: BackgroundStreamConfig = BackgroundStreamConfig()):
@@ -43,7 +46,11 @@ class BackgroundStream(nn.Module):
     def forward(self, src_image: torch.Tensor, bg_mask: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
         dims = check_tensor(src_image, "src_image", ("B", 3, "H", "W"), "float")
         check_tensor(bg_mask, "bg_mask", ("B", 1, "H", "W"), "float", dims)
-        return self.net(torch.cat([src_image * bg_mask, bg_mask], 1))
+        x = torch.cat([src_image * bg_mask, bg_mask], 1)
+        if not self.config.keep_known:
+            return self.net(x)
+        image, features = self.net(x, base=push_pull_fill(src_image, bg_mask))
+        return src_image * bg_mask + image * (1 - bg_mask), features
 
 
 class ObjectStream(nn.Module):
@@ -53,7 +60,8 @@ class ObjectStream(nn.Module):
 
     Forward:
         coarse: ``(B, 3, H, W)`` in [-1, 1]; mask_obj: ``(B, 1, H, W)`` in {0, 1};
-        topo_obj: ``(B, Co, H, W)``. The network sees ``coarse * mask_obj``.
+        topo_obj: ``(B, Co, H, W)``. The network sees ``coarse * mask_obj`` (and, with
+        ``config.residual``, predicts a change of it).
         Returns ``(I_o, features)``: ``(B, 3, H, W)`` in [-1, 1] and ``(B, base, H, W)``.
     """
 
@@ -74,7 +82,8 @@ class ObjectStream(nn.Module):
         if self.config.use_topology:
             check_tensor(topo_obj, "topo_obj", ("B", self.config.topo_channels, "H", "W"), "float", dims)
             cond = topo_obj
-        return self.net(coarse * mask_obj, cond)
+        x = coarse * mask_obj
+        return self.net(x, cond, base=x if self.config.residual else None)
 
 
 @dataclass(frozen=True)
@@ -99,7 +108,8 @@ class HandStream(nn.Module):
     After every encoder stage except the full-resolution stem (each downsampling and each
     bottleneck residual block) a sampler moves the source features to the target grid along
     ``flow`` and adds them to the target features where ``flow_valid``. The target decoder's skips
-    are the updated target features.
+    are the updated target features. With ``config.residual`` each branch predicts a change of
+    its own input image.
 
     Forward args (all ``(B, C, H, W)``):
         src_image: 3 ch in [-1, 1]; src_mask_hand: 1 ch {0, 1}; src_topo_hand: Ch ch;
@@ -155,4 +165,6 @@ class HandStream(nn.Module):
                 skips_t.append(h_t)
         feat_s = self.source_net.decode(h_s, skips_s)
         feat_t = self.target_net.decode(h_t, skips_t)
-        return HandStreamOutput(self.target_net.head(feat_t), feat_t, self.source_net.head(feat_s), feat_s)
+        res = self.config.residual
+        return HandStreamOutput(self.target_net.to_image(feat_t, x_t if res else None), feat_t,
+                                self.source_net.to_image(feat_s, x_s if res else None), feat_s)

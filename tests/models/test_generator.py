@@ -5,6 +5,7 @@ import torch
 from hogan.models import (
     GENERATORS,
     SPADE,
+    FusionConfig,
     FusionHeads,
     Generator,
     GeneratorConfig,
@@ -181,3 +182,89 @@ def test_autocast_bfloat16(inputs):
     with torch.autocast("cpu", dtype=torch.bfloat16):
         out = G(inputs)
     assert torch.isfinite(out.image.float()).all() and torch.isfinite(out.M_f.float()).all()
+
+
+# --- refine_coarse: residual streams, known background, mask prior ---------------------------------
+
+def test_residual_unet_returns_its_base_at_init_and_needs_one():
+    from hogan.models import UNet, UNetConfig
+    torch.manual_seed(0)
+    net = UNet(UNetConfig(base_channels=4, max_channels=8, n_down=2, n_res=1, n_spade_res=0, edge_kernel=3,
+                          residual=True))
+    x = torch.rand(2, 3, 16, 16) * 2 - 1
+    base = torch.rand(2, 3, 16, 16) * 1.8 - 0.9
+    image, _ = net(x, base=base)
+    torch.testing.assert_close(image, base, rtol=0, atol=1e-6)
+    # The change is a tanh-space offset: a constant bias b gives tanh(atanh(base) + b).
+    with torch.no_grad():
+        net.head[0].bias.fill_(0.5)
+    image, _ = net(x, base=base)
+    torch.testing.assert_close(image, torch.tanh(torch.atanh(base) + 0.5), rtol=0, atol=1e-5)
+    with pytest.raises(ValueError, match="needs the base image"):
+        net(x)
+    with pytest.raises(ValueError, match="residual base must be"):
+        net(x, base=base[:, :1])
+
+
+def test_fusion_mask_prior_follows_the_rendered_masks():
+    heads = FusionHeads(FusionConfig(hand_channels=4, object_channels=4, background_channels=4, kernel_size=3,
+                                     mask_prior=True, prior_gain=4.0))
+    f = torch.zeros(1, 4, 6, 6)
+    mask_hand = torch.zeros(1, 1, 6, 6)
+    mask_hand[..., :3] = 1
+    mask_fg = torch.zeros(1, 1, 6, 6)
+    mask_fg[..., :4] = 1
+    m_h, m_f = heads(f, f, f, mask_hand, mask_fg)   # zero features: only the prior speaks
+    hi, lo = torch.sigmoid(torch.tensor(4.0)), torch.sigmoid(torch.tensor(-4.0))
+    torch.testing.assert_close(m_h, torch.where(mask_hand > 0, hi, lo))
+    torch.testing.assert_close(m_f, torch.where(mask_fg > 0, hi, lo))
+    with pytest.raises(ValueError, match="needs mask_hand and mask_fg"):
+        heads(f, f, f)
+    with pytest.raises(ValueError, match="prior_gain"):
+        FusionConfig(mask_prior=True, prior_gain=0.0)
+
+
+def test_refine_coarse_generator_starts_at_the_coarse_composite(inputs):
+    """At initialisation a refine_coarse generator reproduces the no-learning image: the coarse
+    target inside the rendered foreground (up to the mask prior's 1 - sigmoid(gain) leak) and the
+    known source background, which the background stream keeps exactly."""
+    from hogan.models import coarse_composite
+    torch.manual_seed(0)
+    cfg = GeneratorConfig(**TINY, refine_coarse=True)
+    G = build_generator(cfg)
+    with torch.no_grad():
+        G.fusion.prior_gain.fill_(30.0)   # a hard prior: the masks are the rendered ones
+        out = G(inputs)
+    bg = inputs.bg_mask
+    torch.testing.assert_close(out.I_b * bg, inputs.src_image * bg, rtol=0, atol=0)
+    # ... and starts the hole from the push-pull fill.
+    from hogan.models import push_pull_fill
+    torch.testing.assert_close(out.I_b, push_pull_fill(inputs.src_image, bg), rtol=0, atol=2e-3)
+    fg = inputs.tgt.mask_fg
+    known = torch.maximum(fg, bg).expand_as(out.image) > 0   # elsewhere the background is inpainted
+    ref = coarse_composite(inputs, inputs.tgt)
+    torch.testing.assert_close(out.image[known], ref[known], rtol=0, atol=2e-3)
+    # The single-stream baseline starts at the coarse composite everywhere.
+    S = build_generator(GeneratorConfig(**TINY, refine_coarse=True, split_and_combine=False))
+    with torch.no_grad():
+        torch.testing.assert_close(S(inputs).image, ref, rtol=0, atol=2e-3)
+    # ... and it learns: after one optimiser step every parameter has moved or gets a gradient.
+    opt = torch.optim.Adam(G.parameters(), lr=1e-3)
+    def loss():
+        out = G(inputs)
+        return out.image.square().mean() + out.image_src.square().mean()
+    for _ in range(2):
+        opt.zero_grad()
+        loss().backward()
+        opt.step()
+    G.zero_grad()
+    loss().backward()
+    missing = [n for n, p in G.named_parameters() if p.grad is None or p.grad.abs().sum() == 0]
+    assert not missing
+
+
+def test_cpu_preset_refines_and_paper_preset_is_official():
+    assert GeneratorConfig.preset("cpu").refine_coarse
+    assert not GeneratorConfig.preset("paper").refine_coarse
+    G = build_generator(GeneratorConfig(**TINY))
+    assert not hasattr(G.fusion, "prior_gain")
