@@ -7,6 +7,8 @@ python benchmarks/results_table.py --hogan assets/hogan_synthetic.pt \
 For every model (and the ``coarse`` / ``copy_source`` baselines) and every seed it runs ``test.py``
 (``default`` = the dataset's fixed pair list; an integer = a new test split generated with that
 seed) and collects ``metrics.json``. Writes ``<out>/table.md`` and ``<out>/table.json``.
+``--reuse`` keeps an existing ``metrics.json`` of the same method, checkpoint file and pair count
+instead of re-running it (to add rows to a table).
 """
 import argparse
 import json
@@ -15,6 +17,15 @@ import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 COLS = ("psnr", "ssim", "psnr_fg", "ssim_fg", "l1", "lpips", "fid")
+
+
+def _matches(path: str, method: str, ckpt: str, num_pairs) -> bool:
+    """An existing metrics.json from the same method / checkpoint / pair count."""
+    if not os.path.isfile(path):
+        return False
+    m = json.load(open(path))
+    same_ckpt = method != "hogan" or m.get("checkpoint") == os.path.abspath(ckpt)
+    return m.get("method") == method and same_ckpt and (num_pairs is None or m.get("num_pairs") == num_pairs)
 
 
 def main(argv=None) -> int:
@@ -27,6 +38,7 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", nargs="+", default=["default"])
     p.add_argument("--num-pairs", type=int, default=None)
     p.add_argument("--out", default="results")
+    p.add_argument("--reuse", action="store_true", help="keep matching metrics.json files already in --out")
     args = p.parse_args(argv)
     rows = [("HOGAN (attention)", "hogan", args.hogan), ("coarse (no learning)", "coarse", args.hogan),
             ("copy_source", "copy_source", args.hogan)]
@@ -43,8 +55,10 @@ def main(argv=None) -> int:
                 cmd += ["--seed", str(seed)]
             if args.num_pairs:
                 cmd += ["--num-pairs", str(args.num_pairs)]
-            test_script.main(cmd)
-            m = json.load(open(os.path.join(out, "metrics.json")))
+            path = os.path.join(out, "metrics.json")
+            if not (args.reuse and _matches(path, method, ckpt, args.num_pairs)):
+                test_script.main(cmd)
+            m = json.load(open(path))
             table.append({"model": label, "seed": seed, "protocol": m["protocol"], **m["metrics"],
                           "unavailable": m["unavailable"]})
     lines = ["| model | test pairs | " + " | ".join(COLS) + " |", "|---|---|" + "---|" * len(COLS)]
