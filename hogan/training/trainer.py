@@ -12,6 +12,7 @@ continues exactly as the uninterrupted one (same losses and weights on the same 
 """
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import logging
@@ -20,7 +21,7 @@ import os
 import random
 import time
 from dataclasses import dataclass
-from typing import Any, Dict, Iterator, List, Optional
+from typing import Any, Dict, Iterator, List, Optional, Tuple
 
 import numpy as np
 import torch
@@ -158,6 +159,18 @@ def _rng_state() -> Dict[str, Any]:
     if torch.cuda.is_available():
         state["cuda"] = torch.cuda.get_rng_state_all()
     return state
+
+
+def _generator_config_changes(stored: Dict[str, Any], current) -> Dict[str, Tuple[Any, Any]]:
+    """Fields whose value in a checkpoint's resolved generator config differs from ``current``'s.
+
+    A field missing from ``stored`` (written before the field existed) had the dataclass default
+    then. Returns ``{name: (stored value, current value)}``."""
+    defaults = {f.name: f.default for f in dataclasses.fields(type(current))}
+    now = current.to_dict()
+    if not stored:
+        return {}
+    return {k: (stored.get(k, defaults[k]), v) for k, v in now.items() if stored.get(k, defaults[k]) != v}
 
 
 def _set_rng_state(state: Dict[str, Any]) -> None:
@@ -320,7 +333,8 @@ class Trainer:
         return {
             "format": "hogan-checkpoint", "format_version": CHECKPOINT_FORMAT, "hogan_version": hogan.__version__,
             "config": self.cfg.to_dict(), "step": self.state.step, "epoch": self.state.epoch, "pos": self.state.pos,
-            "world_size": self.world, "generator": self.G.state_dict(), "discriminator": self.D.state_dict(),
+            "world_size": self.world, "generator_config": self.gen_config.to_dict(),
+            "generator": self.G.state_dict(), "discriminator": self.D.state_dict(),
             "opt_g": self.opt_g.state_dict(), "opt_d": self.opt_d.state_dict(), "rng": _rng_state(),
             "param_counts": self.param_counts,
         }
@@ -346,6 +360,19 @@ class Trainer:
             raise ValueError(f"{path} was trained with model config {ck['config']['model']}, not {self.cfg.to_dict()['model']}")
         if ck.get("world_size", 1) != self.world:
             raise ValueError(f"{path} was written by {ck.get('world_size')} processes; resume with the same number")
+        changed = _generator_config_changes(ck.get("generator_config", {}), self.gen_config)
+        if changed:
+            fix = " ".join(f"model.generator.{k}={str(old).lower() if isinstance(old, bool) else old}"
+                           for k, (old, _) in changed.items())
+            raise ValueError(f"{path} was trained with a generator that this version builds differently from the "
+                             f"same model config ({', '.join(f'{k}: {o!r} then, {n!r} now' for k, (o, n) in changed.items())}); "
+                             f"to resume it, add the overrides: {fix}")
+        have, want = set(ck["generator"]), set(self.G.state_dict())
+        if have != want:
+            raise ValueError(f"{path}: its generator weights do not fit the generator this version builds from the "
+                             f"same model config (missing {sorted(want - have)[:5]}, unexpected "
+                             f"{sorted(have - want)[:5]}); it was probably written by an older version — with "
+                             f"model.generator.refine_coarse=false if it predates that option")
         self.G.load_state_dict(ck["generator"])
         self.D.load_state_dict(ck["discriminator"])
         self.opt_g.load_state_dict(ck["opt_g"])

@@ -87,6 +87,27 @@ def test_resume_is_exact(cache, tmp_path):
     assert any(not torch.equal(x, y) for x, y in zip(a.G.state_dict().values(), d.G.state_dict().values()))
 
 
+def test_resume_refuses_a_generator_this_version_builds_differently(cache, tmp_path):
+    """A checkpoint written before a generator field existed resolves that field to the dataclass
+    default; when the preset now sets it otherwise, resuming names the override that restores it."""
+    cfg = tiny(tmp_path / "r", "train.max_steps=2", "train.ckpt_every=1")
+    Trainer(cfg, progress=False).fit(stop_after=1)
+    ckdir = tmp_path / "r" / "checkpoints"
+    path = ckdir / json.load(open(ckdir / "latest.json"))["file"]
+    ck = torch.load(path, map_location="cpu", weights_only=False)
+    assert ck["generator_config"]["refine_coarse"] is True      # the cpu preset's value
+    del ck["generator_config"]["refine_coarse"]                  # as written by an older version
+    torch.save(ck, path)
+    with pytest.raises(ValueError, match="refine_coarse: False then, True now.*model.generator.refine_coarse=false"):
+        Trainer(cfg, resume="latest", progress=False)
+    # Older still: no resolved generator config at all, and weights of another layout.
+    del ck["generator_config"]
+    del ck["generator"]["fusion.prior_gain"]
+    torch.save(ck, path)
+    with pytest.raises(ValueError, match="weights do not fit.*missing \\['fusion.prior_gain'\\]"):
+        Trainer(cfg, resume="latest", progress=False)
+
+
 def test_run_outputs_checkpoint_format_and_export(cache, tmp_path):
     out = tmp_path / "run"
     tr = Trainer(tiny(out, "train.max_steps=3", "train.sample_every=3", "train.log_every=1"), progress=False)
