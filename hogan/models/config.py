@@ -176,22 +176,13 @@ class BackgroundStreamConfig:
                           edge_kernel=self.edge_kernel, residual=self.keep_known)
 
 
-def _spade_unet(c) -> UNetConfig:
-    """The SPADE U-Net of the object and hand streams (SPADE only with ``c.use_topology``)."""
-    return UNetConfig(in_channels=3, out_channels=3, cond_channels=c.topo_channels if c.use_topology else 0,
-                      base_channels=c.base_channels, max_channels=c.max_channels, n_down=c.n_down, n_res=c.n_res,
-                      n_spade_res=c.n_spade_res if c.use_topology else 0, spade_hidden=c.spade_hidden, skips=True,
-                      edge_kernel=c.edge_kernel, residual=c.residual)
-
-
 @dataclass(frozen=True)
-class ObjectStreamConfig:
-    """Object stream: SPADE U-Net on the coarse object rendering, modulated by the object topology.
+class _SpadeStreamConfig:
+    """Fields shared by the object and hand streams: a SPADE U-Net on a topology map.
 
-    ``use_topology=False`` is the "no object topology" ablation: no SPADE layers, plain norm.
-    ``topo_channels`` is the channel count of ``PoseMaps.topo_obj``; ``residual`` makes the
-    U-Net predict a change of its input ``coarse * mask_obj``; the other fields as in
-    :class:`UNetConfig`.
+    ``use_topology=False`` is the "no topology" ablation: no SPADE layers, plain norm.
+    ``topo_channels`` is the channel count of the topology map; ``residual`` makes the U-Net
+    predict a change of its input image; the other fields as in :class:`UNetConfig`.
     """
 
     topo_channels: int = 3
@@ -210,7 +201,24 @@ class ObjectStreamConfig:
         _check_non_negative(self, "n_down", "n_res", "n_spade_res")
 
     def unet(self) -> UNetConfig:
-        return _spade_unet(self)
+        """The stream's U-Net (SPADE only with ``use_topology``)."""
+        topo = self.use_topology
+        return UNetConfig(in_channels=3, out_channels=3, cond_channels=self.topo_channels if topo else 0,
+                          base_channels=self.base_channels, max_channels=self.max_channels, n_down=self.n_down,
+                          n_res=self.n_res, n_spade_res=self.n_spade_res if topo else 0,
+                          spade_hidden=self.spade_hidden, skips=True, edge_kernel=self.edge_kernel,
+                          residual=self.residual)
+
+
+@dataclass(frozen=True)
+class ObjectStreamConfig(_SpadeStreamConfig):
+    """Object stream: SPADE U-Net on the coarse object rendering, modulated by the object topology.
+
+    ``use_topology=False`` is the "no object topology" ablation: no SPADE layers, plain norm.
+    ``topo_channels`` is the channel count of ``PoseMaps.topo_obj``; ``residual`` makes the
+    U-Net predict a change of its input ``coarse * mask_obj``; the other fields as in
+    :class:`UNetConfig`.
+    """
 
 
 @dataclass(frozen=True)
@@ -237,7 +245,7 @@ class SamplerConfig:
 
 
 @dataclass(frozen=True)
-class HandStreamConfig:
+class HandStreamConfig(_SpadeStreamConfig):
     """Hand stream: target and source SPADE U-Nets (separate weights) plus feature samplers.
 
     A sampler sits after each of the ``n_down`` encoder downsamplings and after each of the
@@ -248,26 +256,12 @@ class HandStreamConfig:
     / the masked source hand); the other fields as in :class:`UNetConfig`.
     """
 
-    topo_channels: int = 3
-    use_topology: bool = True
-    base_channels: int = 64
-    max_channels: int = 512
-    n_down: int = 3
-    n_res: int = 6
-    n_spade_res: int = 3
-    spade_hidden: int = 128
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
-    edge_kernel: int = 7
-    residual: bool = False
 
     def __post_init__(self):
-        _check_positive(self, "topo_channels", "base_channels", "max_channels", "spade_hidden")
-        _check_non_negative(self, "n_down", "n_res", "n_spade_res")
+        super().__post_init__()
         if not isinstance(self.sampler, SamplerConfig):
             raise TypeError(f"HandStreamConfig.sampler must be a SamplerConfig, got {type(self.sampler).__name__}")
-
-    def unet(self) -> UNetConfig:
-        return _spade_unet(self)
 
 
 @dataclass(frozen=True)
