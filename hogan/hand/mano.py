@@ -33,11 +33,9 @@ from typing import Any, Dict, Optional, Tuple, Union
 
 import numpy as np
 import torch
-from torch import nn
 
 from hogan.hand.joints import MANO_PARENTS, tip_vertex_ids
-from hogan.hand.lbs import lbs
-from hogan.hand.output import HandOutput
+from hogan.hand.output import HandModel, HandOutput
 from hogan.utils.checks import check_tensor
 
 __all__ = [
@@ -414,7 +412,7 @@ def read_mano_pkl(
 # The layer
 
 
-class MANOLayer(nn.Module):
+class MANOLayer(HandModel):
     """Differentiable MANO: ``(global_orient, hand_pose, betas, transl) -> HandOutput``.
 
     Build it with :func:`load_mano`. All tensors are buffers, so ``.to(device, dtype)`` moves and
@@ -434,6 +432,9 @@ class MANOLayer(nn.Module):
         side: ``"right"`` or ``"left"``.
         use_pca, num_pca_comps, flat_hand_mean, tip_convention: as given to :func:`load_mano`.
     """
+
+    layer_name = "MANO layer"
+    num_betas = NUM_BETAS
 
     def __init__(
         self,
@@ -487,11 +488,6 @@ class MANOLayer(nn.Module):
         self.register_buffer("tip_ids", torch.as_tensor(tip_vertex_ids(tip_convention, side), dtype=torch.long))
 
     @property
-    def num_verts(self) -> int:
-        """Number of mesh vertices (778)."""
-        return int(self.v_template.shape[0])
-
-    @property
     def num_joints(self) -> int:
         """Number of MANO joints (16); :class:`HandOutput` adds 5 fingertips."""
         return int(self.J_regressor.shape[0])
@@ -500,16 +496,6 @@ class MANOLayer(nn.Module):
     def hand_pose_dim(self) -> int:
         """Width of ``hand_pose``: ``num_pca_comps`` with PCA, else 45."""
         return self.num_pca_comps if self.use_pca else NUM_HAND_POSE
-
-    @property
-    def dtype(self) -> torch.dtype:
-        """Floating dtype of the model buffers (inputs must match)."""
-        return self.v_template.dtype
-
-    @property
-    def device(self) -> torch.device:
-        """Device of the model buffers (inputs must match)."""
-        return self.v_template.device
 
     def extra_repr(self) -> str:
         return (f"side={self.side!r}, use_pca={self.use_pca}, num_pca_comps={self.num_pca_comps}, "
@@ -554,16 +540,7 @@ class MANOLayer(nn.Module):
             joints then the fingertips, thumb, index, middle, ring, pinky), both in metres,
             and ``full_pose (B, 48)``.
         """
-        from hogan.hand.output import prepare_hand_inputs
-
-        global_orient, hand_pose, betas, transl = prepare_hand_inputs(
-            "MANO layer", self.v_template, self.hand_pose_dim, NUM_BETAS, global_orient, hand_pose, betas, transl)
-        full_pose = torch.cat([global_orient, self.finger_pose(hand_pose)], dim=1)
-        verts, joints = lbs(betas, full_pose, self.v_template, self.shapedirs, self.posedirs,
-                            self.J_regressor, self.parents, self.weights)
-        joints = torch.cat([joints, verts[:, self.tip_ids]], dim=1)
-        offset = transl[:, None, :]
-        return HandOutput(vertices=verts + offset, joints=joints + offset, full_pose=full_pose)
+        return self._skin(global_orient, hand_pose, betas, transl)
 
 
 def load_mano(

@@ -5,10 +5,12 @@ from dataclasses import dataclass
 from typing import Dict, Optional, Tuple
 
 import torch
+from torch import nn
 
+from hogan.hand.lbs import lbs
 from hogan.utils.checks import check_tensor
 
-__all__ = ["HandOutput", "prepare_hand_inputs"]
+__all__ = ["HandOutput", "HandModel", "prepare_hand_inputs"]
 
 
 @dataclass(frozen=True)
@@ -73,3 +75,47 @@ def prepare_hand_inputs(layer_name: str, template: torch.Tensor, pose_dim: int, 
     bsz = dims.get("B", 1)
     out = [x if x is not None else template.new_zeros(bsz, width) for x, width in given.values()]
     return out[0], out[1], out[2], out[3]
+
+
+class HandModel(nn.Module):
+    """What the MANO layer and the procedural hand share: buffers, properties and the skinning.
+
+    Subclasses register the buffers ``v_template (V, 3)``, ``shapedirs (V, 3, 10)``, ``posedirs
+    (135, 3V)``, ``J_regressor (16, V)``, ``weights (V, 16)``, ``parents (16,)`` and ``tip_ids
+    (5,)``, and define :attr:`hand_pose_dim` and :meth:`finger_pose` (``hand_pose`` -> the
+    ``(B, 45)`` finger axis-angle that is skinned).
+    """
+
+    #: name used in input errors
+    layer_name = "hand model"
+    num_betas = 10
+
+    @property
+    def num_verts(self) -> int:
+        """Number of mesh vertices ``V`` (778 for MANO)."""
+        return int(self.v_template.shape[0])
+
+    @property
+    def dtype(self) -> torch.dtype:
+        """Floating dtype of the model buffers (inputs must match)."""
+        return self.v_template.dtype
+
+    @property
+    def device(self) -> torch.device:
+        """Device of the model buffers (inputs must match)."""
+        return self.v_template.device
+
+    def _skin(self, global_orient: Optional[torch.Tensor], hand_pose: Optional[torch.Tensor],
+              betas: Optional[torch.Tensor], transl: Optional[torch.Tensor]) -> HandOutput:
+        """The forward pass of every hand model (arguments as in the subclasses' ``forward``):
+        check / zero-fill the inputs, skin ``cat(global_orient, finger_pose(hand_pose))`` with
+        :func:`hogan.hand.lbs.lbs`, append the fingertip vertices to the joints, then translate."""
+        global_orient, hand_pose, betas, transl = prepare_hand_inputs(
+            self.layer_name, self.v_template, self.hand_pose_dim, self.num_betas, global_orient, hand_pose, betas,
+            transl)
+        full_pose = torch.cat([global_orient, self.finger_pose(hand_pose)], dim=1)
+        verts, joints = lbs(betas, full_pose, self.v_template, self.shapedirs, self.posedirs,
+                            self.J_regressor, self.parents, self.weights)
+        joints = torch.cat([joints, verts[:, self.tip_ids]], dim=1)
+        offset = transl[:, None, :]
+        return HandOutput(vertices=verts + offset, joints=joints + offset, full_pose=full_pose)

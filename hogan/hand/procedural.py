@@ -75,9 +75,8 @@ from typing import Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import torch
-from torch import nn
 
-from hogan.hand.lbs import lbs
+from hogan.hand.output import HandModel
 from hogan.utils.checks import check_tensor
 from hogan.utils.io import atomic_write_bytes
 
@@ -1109,7 +1108,7 @@ def load_procedural_hand_data(path: Optional[Union[str, os.PathLike]] = None) ->
 
 
 # ============================================================================ the layer
-class ProceduralHand(nn.Module):
+class ProceduralHand(HandModel):
     """The procedural right hand with the MANO layer's interface.
 
     ``forward(global_orient (B, 3), hand_pose (B, 45), betas (B, 10), transl (B, 3)) ->
@@ -1134,6 +1133,9 @@ class ProceduralHand(nn.Module):
     use_pca = False
     flat_hand_mean = True
     num_pca_comps = NUM_HAND_POSE
+
+    layer_name = "procedural hand"
+    num_betas = NUM_BETAS
 
     def __init__(self, data: Optional[Mapping[str, np.ndarray]] = None, dtype: torch.dtype = torch.float32) -> None:
         """Args:
@@ -1165,11 +1167,6 @@ class ProceduralHand(nn.Module):
 
     # ------------------------------------------------------------------ properties
     @property
-    def num_verts(self) -> int:
-        """Number of mesh vertices ``V``."""
-        return int(self.v_template.shape[0])
-
-    @property
     def num_faces(self) -> int:
         """Number of triangles ``F``."""
         return int(self.faces.shape[0])
@@ -1185,19 +1182,9 @@ class ProceduralHand(nn.Module):
         return NUM_HAND_POSE
 
     @property
-    def dtype(self) -> torch.dtype:
-        """Floating dtype of the buffers (inputs must match)."""
-        return self.v_template.dtype
-
-    @property
     def max_flexion(self) -> torch.Tensor:
         """``(15,)`` radians, the upper flexion limit of joints 1..15 (``joint_limits[:, 0, 1]``)."""
         return self.joint_limits[:, 0, 1]
-
-    @property
-    def device(self) -> torch.device:
-        """Device of the buffers (inputs must match)."""
-        return self.v_template.device
 
     def extra_repr(self) -> str:
         return f"side='right', num_verts={self.num_verts}, num_faces={self.num_faces}"
@@ -1234,18 +1221,7 @@ class ProceduralHand(nn.Module):
             3)`` (16 joints, then the tips thumb, index, middle, ring, pinky) in metres, and
             ``full_pose (B, 48)``.
         """
-        from hogan.hand.output import HandOutput
-
-        from hogan.hand.output import prepare_hand_inputs
-
-        global_orient, hand_pose, betas, transl = prepare_hand_inputs(
-            "procedural hand", self.v_template, NUM_HAND_POSE, NUM_BETAS, global_orient, hand_pose, betas, transl)
-        full_pose = torch.cat([global_orient, self.finger_pose(hand_pose)], dim=1)
-        verts, joints = lbs(betas, full_pose, self.v_template, self.shapedirs, self.posedirs,
-                            self.J_regressor, self.parents, self.weights)
-        joints = torch.cat([joints, verts[:, self.tip_ids]], dim=1)
-        offset = transl[:, None, :]
-        return HandOutput(vertices=verts + offset, joints=joints + offset, full_pose=full_pose)
+        return self._skin(global_orient, hand_pose, betas, transl)
 
     # ------------------------------------------------------------------ joint limits and poses
     def pose_to_angles(self, hand_pose: torch.Tensor) -> torch.Tensor:
