@@ -39,10 +39,6 @@ class BackgroundStream(nn.Module):
         self.config = config
         self.net = UNet(config.unet())
 
-    @property
-    def out_features(self) -> int:
-        return self.config.base_channels
-
     def forward(self, src_image: torch.Tensor, bg_mask: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
         dims = check_tensor(src_image, "src_image", ("B", 3, "H", "W"), "float")
         check_tensor(bg_mask, "bg_mask", ("B", 1, "H", "W"), "float", dims)
@@ -69,10 +65,6 @@ class ObjectStream(nn.Module):
         super().__init__()
         self.config = config
         self.net = UNet(config.unet())
-
-    @property
-    def out_features(self) -> int:
-        return self.config.base_channels
 
     def forward(self, coarse: torch.Tensor, mask_obj: torch.Tensor,
                 topo_obj: Optional[torch.Tensor]) -> Tuple[torch.Tensor, torch.Tensor]:
@@ -128,10 +120,6 @@ class HandStream(nn.Module):
         self.samplers = nn.ModuleList(
             build_sampler(config.sampler, self.target_net.stage_channels(i))
             for i in range(self.target_net.num_stages))
-
-    @property
-    def out_features(self) -> int:
-        return self.config.base_channels
 
     def forward(self, src_image, src_mask_hand, src_topo_hand, tgt_coarse, tgt_mask_hand, tgt_topo_hand,
                 flow, flow_valid) -> HandStreamOutput:
