@@ -6,7 +6,7 @@ from typing import Any, Dict, Tuple
 
 import torch
 
-__all__ = ["load_export", "export_checkpoint"]
+__all__ = ["load_export", "export_checkpoint", "checkpoint_generator_config"]
 
 
 def load_export(path: str, device="cpu") -> Tuple[torch.nn.Module, Dict[str, Any]]:
@@ -33,10 +33,7 @@ def load_export(path: str, device="cpu") -> Tuple[torch.nn.Module, Dict[str, Any
         state = payload["generator"]
         info = {"config": payload["config"], "objects": payload.get("objects"), "step": payload.get("step")}
     elif fmt == "hogan-checkpoint":
-        from hogan.training.config import ExperimentConfig
-
-        cfg = ExperimentConfig.from_dict(payload["config"])
-        gcfg, _ = cfg.model.build_configs()
+        gcfg = checkpoint_generator_config(payload)
         state = payload["generator"]
         info = {"config": payload["config"], "objects": None, "step": payload.get("step")}
     else:
@@ -46,18 +43,29 @@ def load_export(path: str, device="cpu") -> Tuple[torch.nn.Module, Dict[str, Any
     return gen.to(device).eval(), info
 
 
+def checkpoint_generator_config(ck: dict):
+    """The :class:`~hogan.models.GeneratorConfig` a training checkpoint was trained with: its recorded
+    ``generator_config`` or, for checkpoints written before that was recorded, the one its
+    experiment config resolves to now."""
+    from hogan.models import GeneratorConfig
+    from hogan.training.config import ExperimentConfig
+
+    if "generator_config" in ck:
+        return GeneratorConfig.from_dict(ck["generator_config"])
+    gcfg, _ = ExperimentConfig.from_dict(ck["config"]).model.build_configs()
+    return gcfg
+
+
 def export_checkpoint(checkpoint: str, out: str, half: bool = True) -> str:
     """Turn a training checkpoint into a light export file (generator weights and configs)."""
     import hogan
-    from hogan.training.config import ExperimentConfig
     from hogan.training.trainer import EXPORT_FORMAT
     from hogan.utils.io import atomic_torch_save
 
     ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
     if ck.get("format") != "hogan-checkpoint":
         raise ValueError(f"{checkpoint} is not a hogan training checkpoint")
-    cfg = ExperimentConfig.from_dict(ck["config"])
-    gcfg, _ = cfg.model.build_configs()
+    gcfg = checkpoint_generator_config(ck)
     sd = {k: (v.half() if half and v.is_floating_point() else v) for k, v in ck["generator"].items()}
     payload = {"format": "hogan-export", "format_version": EXPORT_FORMAT, "hogan_version": hogan.__version__,
                "generator_config": gcfg.to_dict(), "generator": sd, "config": ck["config"], "step": ck["step"],

@@ -166,10 +166,10 @@ def _generator_config_changes(stored: Dict[str, Any], current) -> Dict[str, Tupl
 
     A field missing from ``stored`` (written before the field existed) had the dataclass default
     then. Returns ``{name: (stored value, current value)}``."""
-    defaults = {f.name: f.default for f in dataclasses.fields(type(current))}
-    now = current.to_dict()
     if not stored:
         return {}
+    defaults = {f.name: f.default for f in dataclasses.fields(type(current))}
+    now = current.to_dict()
     return {k: (stored.get(k, defaults[k]), v) for k, v in now.items() if stored.get(k, defaults[k]) != v}
 
 

@@ -130,6 +130,15 @@ def test_run_outputs_checkpoint_format_and_export(cache, tmp_path):
         want = tr.G.eval()(batch).image
         got = gen(batch).image
     assert (want - got).abs().max() < 5e-3  # the export is float16
+    # A training checkpoint loads with the generator config it recorded, not the one its
+    # experiment config would resolve to now (here edited to another sampler).
+    ck["config"]["model"]["generator"]["sampler"] = "none"
+    edited = tmp_path / "edited.pt"
+    torch.save(ck, edited)
+    gen_ck, _ = load_export(str(edited))
+    assert gen_ck.config.sampler == ck["generator_config"]["sampler"] == "attention"
+    with torch.no_grad():
+        torch.testing.assert_close(gen_ck(batch).image, tr.G(batch).image)
     with pytest.raises(FileNotFoundError, match="no checkpoint"):
         Trainer(tiny(tmp_path / "empty"), resume="latest", progress=False)
 
