@@ -228,7 +228,6 @@ def test_refine_coarse_generator_starts_at_the_coarse_composite(inputs):
     """At initialisation a refine_coarse generator reproduces the no-learning image: the coarse
     target inside the rendered foreground (up to the mask prior's 1 - sigmoid(gain) leak) and the
     known source background, which the background stream keeps exactly."""
-    from hogan.models import coarse_composite
     torch.manual_seed(0)
     cfg = GeneratorConfig(**TINY, refine_coarse=True)
     G = build_generator(cfg)
@@ -242,7 +241,7 @@ def test_refine_coarse_generator_starts_at_the_coarse_composite(inputs):
     torch.testing.assert_close(out.I_b, push_pull_fill(inputs.src_image, bg), rtol=0, atol=2e-3)
     fg = inputs.tgt.mask_fg
     known = torch.maximum(fg, bg).expand_as(out.image) > 0   # elsewhere the background is inpainted
-    ref = coarse_composite(inputs, inputs.tgt)
+    ref = inputs.tgt.coarse * fg + inputs.src_image * (1 - fg)   # the no-learning image, written out
     torch.testing.assert_close(out.image[known], ref[known], rtol=0, atol=2e-3)
     # The single-stream baseline starts at the coarse composite everywhere.
     S = build_generator(GeneratorConfig(**TINY, refine_coarse=True, split_and_combine=False))
