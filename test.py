@@ -1,13 +1,23 @@
 """Evaluate HOGAN (or a no-learning baseline) on test pairs: images and ``metrics.json``.
 
 python test.py [--checkpoint assets/hogan_synthetic.pt] --out DIR [--config CFG] [--data synthetic|ho3d|dexycb]
-               [--seed S] [--num-pairs N] [--method hogan|coarse|copy_source] [--device cpu]
+               [--seed S] [--num-pairs N] [--method hogan|coarse|classical|copy_source] [--device cpu]
 
 * The default seed evaluates the dataset's fixed test-pair list; ``--seed S`` (synthetic) evaluates
   the test split generated with seed S (new, unseen sequences) with pairs drawn with that seed.
 * Images are compared in [0, 1] at the dataset resolution; ``*_fg`` metrics inside the target
   hand-object mask; LPIPS (AlexNet) and FID (pytorch-fid Inception) only with their real weights,
   otherwise null with the reason in ``unavailable``.
+* ``regions`` in ``metrics.json`` says where the error sits (:mod:`hogan.metrics.regions`): pooled
+  PSNR (dB, 100 = exact) and L1 on the target foreground visible in the source (``fg_visible``),
+  the target hand / object not visible in the source (``hand_unseen`` / ``object_unseen``), the
+  background hole the source foreground hid (``hole``) and the background both images show
+  (``known_bg``), with each region's share of the pixels. ``period2_energy`` is the mean share of
+  the generated images' spectral energy at period 2 (checkerboards; the same for the targets in
+  ``period2_energy_target``).
+* Methods: ``hogan`` (the generator), and the no-learning baselines ``coarse`` (the coarse target
+  over the source), ``classical`` (TELEA-completed hand texels and TELEA hole over the known
+  source background) and ``copy_source``.
 """
 import argparse
 import io
@@ -34,6 +44,7 @@ def main(argv=None) -> int:
     from hogan.data import collate_pairs, load_pairs, make_test_pairs
     from hogan.data.pairs import PairDataset, ids_to_pairs
     from hogan.inference import DEFAULT_CHECKPOINT, METHODS, HOGANInference
+    from hogan.metrics.regions import RegionMetrics, period2_energy, region_masks
     from hogan.metrics.suite import MetricSuite
     from hogan.training.config import ExperimentConfig, apply_overrides, load_config
     from hogan.training.trainer import build_pair_dataset
@@ -101,6 +112,8 @@ def main(argv=None) -> int:
         os.makedirs(img_dir, exist_ok=True)
     from tqdm import tqdm
 
+    regions = RegionMetrics()
+    p2 = {"generated": 0.0, "target": 0.0}
     k = 0
     for start in tqdm(range(0, len(pairs), args.batch_size), desc=f"test ({args.method})", unit="batch"):
         items = [dataset[i] for i in range(start, min(len(pairs), start + args.batch_size))]
@@ -109,6 +122,12 @@ def main(argv=None) -> int:
         target = batch["tgt"]["image"].to(model.device).float()
         fg = res["maps"].mask_fg_tgt
         suite.update(res["image"].float(), target, fg)
+        maps = res["maps"]
+        pred01, target01 = ((res["image"].float() + 1) / 2).clamp(0, 1), ((target + 1) / 2).clamp(0, 1)
+        regions.update(pred01, target01, region_masks(maps.mask_hand_tgt, maps.mask_obj_tgt, maps.mask_fg_src,
+                                                       maps.tgt_visible))
+        p2["generated"] += float(period2_energy(pred01).sum())
+        p2["target"] += float(period2_energy(target01).sum())
         if not args.no_images:
             for b in range(target.shape[0]):
                 stem = f"{k:04d}_{batch['src']['seq'][b]}_{batch['src']['frame'][b]}_{batch['tgt']['frame'][b]}"
@@ -122,11 +141,17 @@ def main(argv=None) -> int:
     metrics, unavailable = suite.compute()
     result = {"method": args.method, "protocol": protocol["name"], "protocol_details": protocol,
               "checkpoint": os.path.abspath(ckpt) if (ckpt and need_g) else None, "num_pairs": len(pairs),
-              "metrics": metrics, "unavailable": unavailable, "versions": suite.versions,
+              "metrics": metrics, "regions": regions.compute(),
+              "period2_energy": p2["generated"] / len(pairs), "period2_energy_target": p2["target"] / len(pairs),
+              "unavailable": unavailable, "versions": suite.versions,
               "data": cfg.to_dict()["data"]}
     atomic_write_bytes(os.path.join(args.out, "metrics.json"), json.dumps(result, indent=1, allow_nan=True).encode())
     shown = ", ".join(f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}" for k, v in metrics.items())
     print(f"[hogan] {args.method} on {protocol['name']}: {shown}")
+    print("[hogan] regions (pooled PSNR dB / L1 / share): " + "; ".join(
+        f"{name} {'n/a' if r['psnr'] is None else format(r['psnr'], '.2f')} / "
+        f"{'n/a' if r['l1'] is None else format(r['l1'], '.4f')} / {100 * r['fraction']:.1f}%"
+        for name, r in result["regions"].items()))
     for name, why in unavailable.items():
         print(f"[hogan] {name} unavailable: {why}")
     if args.no_images:

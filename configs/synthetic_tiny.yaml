@@ -5,6 +5,10 @@ data:
   atlas_size: 64
   obj_max_faces: 600
   repeats: 4
+  bg_dilate: 1
+  bg_known: source
+  hole_fill: telea
+  hand_fill: telea
   args:
     seed: 0
     image_size: 64
@@ -19,6 +23,8 @@ model:
   discriminator: {preset: cpu, base_channels: 8, max_channels: 32, n_down: 3}
 loss:
   perceptual: dfeat
+  lambda_l1: 10.0
+  lambda_hole: 10.0
 optim:
   batch_size: 2
   epochs: 1

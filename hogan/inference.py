@@ -19,8 +19,11 @@ __all__ = ["DEFAULT_CHECKPOINT", "HOGANInference", "METHODS"]
 DEFAULT_CHECKPOINT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "assets",
                                   "hogan_synthetic.pt")
 #: ``hogan``: the generator; ``coarse``: the rasterizer's coarse target over the source background
-#: (no learning); ``copy_source``: the source image itself.
-METHODS = ("hogan", "coarse", "copy_source")
+#: (no learning); ``classical``: the coarse target with the hand's unseen texels completed by TELEA
+#: in atlas space, over the source background with its hole inpainted by TELEA from the known
+#: background (no learning, see :meth:`hogan.pipeline.GeometryPipeline.classical_image`);
+#: ``copy_source``: the source image itself.
+METHODS = ("hogan", "coarse", "classical", "copy_source")
 
 
 class HOGANInference:
@@ -61,7 +64,7 @@ class HOGANInference:
         self.checkpoint = checkpoint
         hand, objects = build_assets(self.config, base)
         d = self.config.data
-        self.pipeline = GeometryPipeline(hand, objects, atlas_size=d.atlas_size, bg_dilate=d.bg_dilate, device=self.device)
+        self.pipeline = GeometryPipeline(hand, objects, device=self.device, **d.pipeline_kwargs())
 
     @torch.no_grad()
     def generate(self, batch: Mapping[str, Mapping[str, Any]], method: str = "hogan",
@@ -85,11 +88,13 @@ class HOGANInference:
         if method == "hogan":
             if self.generator is None:
                 raise ValueError("this HOGANInference has no generator (need_generator=False)")
-            output = self.generator(inputs)
+            output = self.generator(inputs, with_source=False)
             image = output.image.float().clamp(-1, 1)
         elif method == "coarse":
-            from hogan.models.generator import coarse_composite
-            image = coarse_composite(inputs, inputs.tgt)
+            fg = maps.mask_fg_tgt
+            image = maps.coarse_tgt.clamp(-1, 1) * fg + inputs.src_image * (1 - fg)
+        elif method == "classical":
+            image = self.pipeline.classical_image(inputs.src_image, maps)
         else:
             image = inputs.src_image.clone()
         return {"image": image, "inputs": inputs, "maps": maps, "output": output}

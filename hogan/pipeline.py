@@ -12,9 +12,20 @@ from typing import Mapping, Optional, Sequence
 import torch
 import torch.nn.functional as F
 
+from hogan.models.fill import push_pull_fill
 from hogan.render.surface import AtlasPart, SurfaceAtlas, SurfaceMaps, build_surface_maps
+from hogan.render.warp import sample_at
+from hogan.utils.inpaint import telea_fill
 
-__all__ = ["GeometryPipeline", "hand_atlas_part", "object_atlas_part"]
+__all__ = ["GeometryPipeline", "hand_atlas_part", "object_atlas_part", "BG_KNOWN", "HOLE_FILLS", "HAND_FILLS"]
+
+#: How the background stream's known-background mask is made (see :class:`GeometryPipeline`).
+BG_KNOWN = ("union", "source")
+#: The first guess of the background hole: push-pull (inside the background stream) or TELEA.
+HOLE_FILLS = ("push_pull", "telea")
+#: What the hand texels not visible in the source hold: the constant ``fill_value`` or a TELEA
+#: completion in atlas space from the visible texels.
+HAND_FILLS = ("constant", "telea")
 
 
 def hand_atlas_part(hand_model) -> AtlasPart:
@@ -51,19 +62,44 @@ class GeometryPipeline:
         objects: ``{obj_name: ObjectMesh}``; a batch may only use these names.
         atlas_size: chart side ``S`` of the unified surface space (default: the image size
             given at the first call is not known here, so it must be set; 128 by default).
-        bg_dilate: the background-known mask is ``1 - dilate(fg_src | fg_tgt)`` with a square
-            kernel of this odd size (pixels).
+        bg_dilate: odd square kernel (pixels) of the seam band: silhouettes are dilated by it
+            before masking the known background (1 = no band: right for exact masks such as the
+            synthetic set's; real data with imperfect masks may want 3-9).
+        bg_known: ``"union"`` (the official form): the background stream's known mask is
+            ``1 - dilate(fg_src | fg_tgt)``; ``"source"``: ``1 - dilate(fg_src)`` -- everything the
+            source shows as background is known, also under the target foreground.
+        hole_fill: ``"push_pull"``: no fill is passed (the background stream starts its hole from
+            :func:`~hogan.models.fill.push_pull_fill`); ``"telea"``: ``GeneratorInputs.bg_fill`` is
+            the TELEA inpainting of the source from the known background only.
+        hand_fill: ``"constant"``: hand texels not visible in the source hold ``fill_value``;
+            ``"telea"``: they are filled in atlas space by TELEA from the visible hand texels
+            and the coarse images are rendered from that completed texture.
+        inpaint_radius: TELEA radius (pixels / texels).
         fill_value: value in ``[-1, 1]`` of hand texels not visible in the source.
         depth_tol: visibility depth tolerance (metres), see :mod:`hogan.render.surface`.
         device: where posing and rasterization run.
+
+    Whatever the options, :meth:`generator_inputs` also returns ``paste_mask = 1 - dilate(fg_tgt)``:
+    the target background outside the seam band, where a generator with ``paste_known`` returns
+    its background image (the source exactly where the source shows background, the filled hole
+    elsewhere).
     """
 
     def __init__(self, hand_model, objects: Mapping[str, object], atlas_size: int = 128, bg_dilate: int = 9,
-                 fill_value: float = 0.0, depth_tol: float = 0.004, device="cpu"):
+                 fill_value: float = 0.0, depth_tol: float = 0.004, device="cpu", bg_known: str = "union",
+                 hole_fill: str = "push_pull", hand_fill: str = "constant", inpaint_radius: float = 5.0):
         if not objects:
             raise ValueError("GeometryPipeline needs at least one object")
         if bg_dilate < 1 or bg_dilate % 2 == 0:
             raise ValueError(f"bg_dilate must be a positive odd number, got {bg_dilate}")
+        for name, value, allowed in (("bg_known", bg_known, BG_KNOWN), ("hole_fill", hole_fill, HOLE_FILLS),
+                                     ("hand_fill", hand_fill, HAND_FILLS)):
+            if value not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
+        if not inpaint_radius > 0:
+            raise ValueError(f"inpaint_radius must be > 0, got {inpaint_radius}")
+        self.bg_known, self.hole_fill, self.hand_fill = bg_known, hole_fill, hand_fill
+        self.inpaint_radius = float(inpaint_radius)
         self.device = torch.device(device)
         self.hand_model = hand_model.to(self.device).eval()
         self.object_names = list(objects)
@@ -115,24 +151,90 @@ class GeometryPipeline:
             src["image"].to(self.device).float(), self.object_indices(list(src["obj_name"])),
             object_texture=object_texture, fill_value=self.fill_value, depth_tol=self.depth_tol)
 
-    def generator_inputs(self, batch, maps: Optional[SurfaceMaps] = None, object_texture: Optional[torch.Tensor] = None):
+    # -- classical (no-learning) completions ---------------------------------------------------------
+    def complete_hand_texture(self, maps: SurfaceMaps) -> torch.Tensor:
+        """``I_u`` with the hand texels not visible in the source filled by TELEA in atlas space.
+
+        Only the hand chart (atlas columns ``[0, S)``) is touched, and only its covered texels
+        that are not visible in the source (``uv_mask & ~uv_visible``); the fill reads the
+        visible hand texels only (chart gutters and unseen texels are unknown to it). A hand
+        with no visible texel keeps ``fill_value``. Returns ``(B, 3, S, Wa)`` in [-1, 1].
+        """
+        s = self.atlas.size
+        tex = maps.texture_u
+        vis = maps.uv_visible[..., :s]
+        filled = telea_fill(tex[..., :s], vis, self.inpaint_radius)
+        unseen = maps.uv_mask[..., :s] * (1 - vis)
+        out = tex.clone()
+        out[..., :s] = tex[..., :s] * (1 - unseen) + filled * unseen
+        return out
+
+    @staticmethod
+    def render_texture(maps: SurfaceMaps, texture: torch.Tensor):
+        """Coarse target and source images ``(B, 3, H, W)`` rendered from an atlas texture
+        ``(B, 3, S, Wa)`` through the maps' ``tgt_to_uv`` / ``src_to_uv`` (bilinear, as Eq. 5;
+        0 on the background). With ``texture = maps.texture_u`` this gives ``coarse_tgt`` /
+        ``coarse_src`` exactly."""
+        tgt = sample_at(texture, maps.tgt_to_uv) * maps.mask_fg_tgt
+        src = sample_at(texture, maps.src_to_uv) * maps.mask_fg_src
+        return tgt, src
+
+    def dilate(self, mask: torch.Tensor) -> torch.Tensor:
+        """``mask (B, 1, H, W)`` dilated by the seam kernel ``bg_dilate`` (identity for 1)."""
+        k = self.bg_dilate
+        return mask if k == 1 else F.max_pool2d(mask, k, stride=1, padding=k // 2)
+
+    def source_known(self, maps: SurfaceMaps) -> torch.Tensor:
+        """``(B, 1, H, W)`` {0, 1}: background in the source, outside the seam band."""
+        return 1.0 - self.dilate(maps.mask_fg_src)
+
+    def classical_image(self, src_image: torch.Tensor, maps: SurfaceMaps) -> torch.Tensor:
+        """The ``classical`` no-learning baseline of one batch, ``(B, 3, H, W)`` in [-1, 1].
+
+        Target foreground: the coarse target rendered from :meth:`complete_hand_texture` (so it
+        equals the plain coarse target wherever the bilinear lookup touches no unseen hand
+        texel). Target background: the source where it is background in the source outside the
+        seam band (:meth:`source_known`), elsewhere (the hole) TELEA from those known pixels only.
+        Independent of the pipeline's ``bg_known`` / ``hole_fill`` / ``hand_fill`` options.
+        """
+        coarse, _ = self.render_texture(maps, self.complete_hand_texture(maps))
+        fill = telea_fill(src_image, self.source_known(maps), self.inpaint_radius)
+        fg = maps.mask_fg_tgt
+        return coarse.clamp(-1, 1) * fg + fill * (1 - fg)
+
+    def generator_inputs(self, batch, maps: Optional[SurfaceMaps] = None, object_texture: Optional[torch.Tensor] = None,
+                         aux_hole: bool = False):
         """:class:`hogan.models.inputs.GeneratorInputs` of a collated pair batch.
 
-        Returns ``(inputs, maps)``; pass ``maps`` to reuse already built surface maps.
+        Returns ``(inputs, maps)``; pass ``maps`` to reuse already built surface maps. With
+        ``aux_hole`` (training) the inputs also carry a self-supervised background hole: the
+        source silhouette of the previous sample in the batch cut into this sample's known
+        background (``aux_known``, ``aux_fill``; see :class:`~hogan.models.inputs.GeneratorInputs`).
         """
         from hogan.models.inputs import GeneratorInputs, PoseMaps
 
         if maps is None:
             maps = self.surface_maps(batch, object_texture=object_texture)
+        coarse_tgt, coarse_src = maps.coarse_tgt, maps.coarse_src
+        if self.hand_fill == "telea":
+            coarse_tgt, coarse_src = self.render_texture(maps, self.complete_hand_texture(maps))
         zeros_flow = torch.zeros_like(maps.flow_src_from_tgt)
-        src = PoseMaps(coarse=maps.coarse_src.clamp(-1, 1), topo_hand=SurfaceMaps.topo_hand(maps.topo_src),
+        src = PoseMaps(coarse=coarse_src.clamp(-1, 1), topo_hand=SurfaceMaps.topo_hand(maps.topo_src),
                        topo_obj=SurfaceMaps.topo_obj(maps.topo_src), mask_hand=maps.mask_hand_src,
                        mask_obj=maps.mask_obj_src, flow=zeros_flow, flow_valid=maps.mask_hand_src)
-        tgt = PoseMaps(coarse=maps.coarse_tgt.clamp(-1, 1), topo_hand=SurfaceMaps.topo_hand(maps.topo_tgt),
+        tgt = PoseMaps(coarse=coarse_tgt.clamp(-1, 1), topo_hand=SurfaceMaps.topo_hand(maps.topo_tgt),
                        topo_obj=SurfaceMaps.topo_obj(maps.topo_tgt), mask_hand=maps.mask_hand_tgt,
                        mask_obj=maps.mask_obj_tgt, flow=maps.flow_src_from_tgt, flow_valid=maps.flow_valid)
-        fg = torch.maximum(maps.mask_fg_src, maps.mask_fg_tgt)
-        k = self.bg_dilate
-        bg_mask = 1.0 - F.max_pool2d(fg, k, stride=1, padding=k // 2)
+        known_src = self.source_known(maps)
+        paste = 1.0 - self.dilate(maps.mask_fg_tgt)
+        bg_mask = known_src if self.bg_known == "source" else known_src * paste
         src_image = batch["src"]["image"].to(self.device).float()
-        return GeneratorInputs(src_image=src_image, src=src, tgt=tgt, bg_mask=bg_mask), maps
+        bg_fill = telea_fill(src_image, bg_mask, self.inpaint_radius) if self.hole_fill == "telea" else None
+        aux_known = aux_fill = None
+        if aux_hole:
+            other = torch.roll(self.dilate(maps.mask_fg_src), 1, dims=0)
+            aux_known = bg_mask * (1.0 - other)
+            aux_fill = (telea_fill(src_image, aux_known, self.inpaint_radius) if self.hole_fill == "telea"
+                        else push_pull_fill(src_image, aux_known))
+        return GeneratorInputs(src_image=src_image, src=src, tgt=tgt, bg_mask=bg_mask, bg_fill=bg_fill,
+                               paste_mask=paste, aux_known=aux_known, aux_fill=aux_fill), maps

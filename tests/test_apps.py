@@ -23,7 +23,7 @@ def tiny_checkpoint(synthetic_cache, tmp_path_factory):
     return os.path.join(out, "export.pt")
 
 
-@pytest.mark.parametrize("method", ["hogan", "coarse", "copy_source"])
+@pytest.mark.parametrize("method", ["hogan", "coarse", "classical", "copy_source"])
 def test_test_py_writes_images_and_metrics(tiny_checkpoint, tmp_path, method):
     sys.path.insert(0, ROOT)
     import test as test_script  # the repository's test.py entry point
@@ -40,6 +40,16 @@ def test_test_py_writes_images_and_metrics(tiny_checkpoint, tmp_path, method):
         if m["metrics"][k] is None:
             assert ".pth" in m["unavailable"][k]
     assert (m["checkpoint"] is None) == (method != "hogan")
+    from hogan.metrics.regions import REGIONS
+
+    regions = m["regions"]
+    assert list(regions) == list(REGIONS)
+    assert abs(sum(r["fraction"] for r in regions.values()) - 1) < 1e-9
+    if method in ("hogan", "classical"):   # the tiny config has no seam band: the known background is copied
+        assert regions["known_bg"]["psnr"] == 100.0 and regions["known_bg"]["l1"] == 0.0
+    if method == "coarse":                 # the coarse baseline leaves the source hand in the hole
+        assert regions["hole"]["psnr"] < regions["known_bg"]["psnr"]
+    assert 0 <= m["period2_energy"] <= 1 and 0 <= m["period2_energy_target"] <= 1
     names = sorted(os.listdir(os.path.join(out, "images")))
     assert len(names) == 15
     stems = {n.rsplit("_", 1)[0] for n in names}

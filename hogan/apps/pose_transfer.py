@@ -71,12 +71,13 @@ def _load_meta(path: str) -> dict:
 
 def run(checkpoint: str, out: str, frames: int = 24, seed: int = 0, device: str = "cpu", fps: float = 8.0,
         source_image: Optional[str] = None, source_meta: Optional[str] = None, target_meta: Optional[List[str]] = None,
-        opengl: bool = False, batch_size: int = 8, progress: bool = True) -> dict:
-    """Run the demo; returns ``{"frames": [paths], "gif": path}``."""
+        opengl: bool = False, batch_size: int = 8, progress: bool = True, method: str = "hogan") -> dict:
+    """Run the demo; returns ``{"frames": [paths], "gif": path}``. ``method`` is one of
+    :data:`hogan.inference.METHODS` (``classical`` / ``coarse`` show the no-learning baselines)."""
     from hogan.data import collate_pairs
     from hogan.inference import HOGANInference
 
-    model = HOGANInference(checkpoint, device=device)
+    model = HOGANInference(checkpoint, device=device, need_generator=method == "hogan")
     size = model.config.data.image_size
     user = source_image is not None or source_meta is not None or target_meta
     if user:
@@ -103,7 +104,7 @@ def run(checkpoint: str, out: str, frames: int = 24, seed: int = 0, device: str 
     for start in tqdm(range(0, len(tgts), batch_size), desc="pose transfer", unit="batch", disable=not progress):
         chunk = tgts[start:start + batch_size]
         batch = collate_pairs([{"src": src, "tgt": t} for t in chunk])
-        res = model.generate(batch)
+        res = model.generate(batch, method=method)
         for i, t in enumerate(chunk):
             cols = [src["image"], res["image"][i]] + ([] if user else [t["image"]])
             frame = hstack(cols)
@@ -127,6 +128,8 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0, help="identity / trajectory of the default demo")
     p.add_argument("--fps", type=float, default=8.0)
     p.add_argument("--device", default="cpu")
+    p.add_argument("--method", default="hogan", choices=["hogan", "classical", "coarse"],
+                   help="the generator or a no-learning baseline (default: %(default)s)")
     p.add_argument("--source-image", default=None, help="your source image (a square crop)")
     p.add_argument("--source-meta", default=None, help="its annotation (HO3D-style pickle)")
     p.add_argument("--target-meta", nargs="+", default=None, help="target annotations, one per output frame")
@@ -134,7 +137,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     res = run(args.checkpoint, args.out, frames=args.frames, seed=args.seed, device=args.device, fps=args.fps,
               source_image=args.source_image, source_meta=args.source_meta, target_meta=args.target_meta,
-              opengl=args.opengl)
+              opengl=args.opengl, method=args.method)
     print(f"[hogan] wrote {len(res['frames'])} frames to {os.path.dirname(res['frames'][0])} and the animation {res['gif']}")
     return 0
 

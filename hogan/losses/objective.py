@@ -45,6 +45,11 @@ class LossConfig:
         lambda_mask: BCE mask supervision (1).
         lambda_tv: TV smoothness of the masks (1; 0 disables).
         lambda_d: scale of the discriminator loss (1).
+        lambda_l1: L1 between the generated and the real *target* image (0 = the paper's
+            objective, which supervises the target only through the perceptual and adversarial
+            terms). A pixel term gives the small CPU model a direct signal everywhere.
+        lambda_hole: L1 of the background stream on the self-supervised holes
+            (``GeneratorInputs.aux_known``) against the source, mean over hole pixels (0 = off).
         perceptual: perceptual backend ``"auto"`` | ``"vgg19"`` | ``"dfeat"``.
         mask_on_source: also supervise the source reconstruction's masks (as the official code).
     """
@@ -55,6 +60,8 @@ class LossConfig:
     lambda_mask: float = 1.0
     lambda_tv: float = 1.0
     lambda_d: float = 1.0
+    lambda_l1: float = 0.0
+    lambda_hole: float = 0.0
     perceptual: str = "auto"
     mask_on_source: bool = True
 
@@ -116,12 +123,14 @@ def compute_generator_losses(output: GeneratorOutput, inputs: GeneratorInputs, t
         config: the weights.
 
     Returns:
-        ``{"adv", "rec", "perc", "mask", "tv", "total"}``: unweighted scalar terms and the
-        weighted sum (the only one to backpropagate). Mask terms are 0 for generators without
-        fusion masks (the single-stream baseline).
+        ``{"adv", "rec", "perc", "mask", "tv", "l1", "hole", "total"}``: unweighted scalar terms
+        and the weighted sum (the only one to backpropagate). Mask terms are 0 for generators
+        without fusion masks (the single-stream baseline); ``hole`` is 0 without an auxiliary hole.
     """
     if not isinstance(output, GeneratorOutput):
         raise TypeError(f"output must be a GeneratorOutput, got {type(output).__name__}")
+    if output.image_src is None:
+        raise ValueError("the generator ran with with_source=False: training needs the source reconstruction")
     check_tensor(target_image, "target_image", tuple(output.image.shape), "float")
     cond = pose_condition(inputs.tgt)
     with _no_param_grads(discriminator):
@@ -145,9 +154,16 @@ def compute_generator_losses(output: GeneratorOutput, inputs: GeneratorInputs, t
             mask = mask + mask_bce_loss(m_h, m_f, maps.mask_hand, maps.mask_fg)
             if config.lambda_tv > 0:
                 tv = tv + tv_loss(m_h) + tv_loss(m_f)
+    l1 = reconstruction_l1(output.image, target_image) if config.lambda_l1 > 0 else zero
+    hole = zero
+    if config.lambda_hole > 0 and output.I_b_aux is not None:
+        region = inputs.bg_mask * (1 - inputs.aux_known)
+        err = (output.I_b_aux.float() - inputs.src_image.float()).abs() * region
+        hole = err.sum() / (3 * region.sum()).clamp_min(1.0)
     total = (config.lambda_adv * adv + config.lambda_rec * rec + config.lambda_perc * perc
-             + config.lambda_mask * mask + config.lambda_tv * tv)
-    return {"adv": adv, "rec": rec, "perc": perc, "mask": mask, "tv": tv, "total": total}
+             + config.lambda_mask * mask + config.lambda_tv * tv + config.lambda_l1 * l1
+             + config.lambda_hole * hole)
+    return {"adv": adv, "rec": rec, "perc": perc, "mask": mask, "tv": tv, "l1": l1, "hole": hole, "total": total}
 
 
 def compute_discriminator_loss(discriminator: nn.Module, real_image: torch.Tensor, fake_image: torch.Tensor,

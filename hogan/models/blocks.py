@@ -63,13 +63,23 @@ class DownBlock(nn.Module):
 
 
 class UpBlock(nn.Module):
-    """ConvTranspose3x3 stride 2 -> IN -> ReLU, then (U-Net) concat with the skip and conv3x3 -> IN -> ReLU."""
+    """Upsample x2 -> IN -> ReLU, then (U-Net) concat with the skip and conv3x3 -> IN -> ReLU.
 
-    def __init__(self, in_channels: int, out_channels: int, skip_channels: int = 0):
+    ``upsample="transpose"``: ConvTranspose3x3 stride 2 (official); ``"resize"``: bilinear x2
+    (``align_corners=False``) then conv3x3, which spreads every input pixel evenly and so has no
+    period-2 (checkerboard) pattern.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, skip_channels: int = 0, upsample: str = "transpose"):
         super().__init__()
-        self.up = nn.Sequential(
-            nn.ConvTranspose2d(in_channels, out_channels, 3, stride=2, padding=1, output_padding=1, bias=False),
-            InstanceNorm2d(out_channels, affine=True), nn.ReLU())
+        if upsample == "transpose":
+            conv = [nn.ConvTranspose2d(in_channels, out_channels, 3, stride=2, padding=1, output_padding=1, bias=False)]
+        elif upsample == "resize":
+            conv = [nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False),
+                    nn.Conv2d(in_channels, out_channels, 3, padding=1, bias=False)]
+        else:
+            raise ValueError(f"upsample must be 'transpose' or 'resize', got {upsample!r}")
+        self.up = nn.Sequential(*conv, InstanceNorm2d(out_channels, affine=True), nn.ReLU())
         self.skip_channels = skip_channels
         if skip_channels:
             self.merge = nn.Sequential(
@@ -110,7 +120,7 @@ class UNet(nn.Module):
         self.res = nn.ModuleList(
             ResidualBlock(width, cc if j < c.n_spade_res else 0, hid) for j in range(c.n_res))
         self.ups = nn.ModuleList(
-            UpBlock(c.channels(l + 1), c.channels(l), c.channels(l) if c.skips else 0)
+            UpBlock(c.channels(l + 1), c.channels(l), c.channels(l) if c.skips else 0, c.upsample)
             for l in reversed(range(c.n_down)))
         self.head = nn.Sequential(nn.Conv2d(c.base_channels, c.out_channels, k, padding=k // 2), nn.Tanh())
         init_weights(self)

@@ -34,6 +34,7 @@ from hogan.utils.config import config_from_dict  # noqa: E402  (re-exported)
 
 __all__ = [
     "SAMPLER_KINDS",
+    "UPSAMPLE_KINDS",
     "UNetConfig",
     "BackgroundStreamConfig",
     "ObjectStreamConfig",
@@ -48,6 +49,7 @@ __all__ = [
 ]
 
 SAMPLER_KINDS = ("none", "bilinear", "attention")
+UPSAMPLE_KINDS = ("transpose", "resize")
 
 
 def _check_positive(obj, *names: str) -> None:
@@ -114,6 +116,9 @@ class UNetConfig:
         edge_kernel: odd kernel of the full-resolution stem and output convs (7 officially).
         residual: the output conv predicts a change of a given base image instead of the image
             (see :meth:`hogan.models.blocks.UNet.to_image`); its weights start at zero.
+        upsample: decoder upsampling, ``"transpose"`` (official: ConvTranspose 3x3 stride 2) or
+            ``"resize"`` (bilinear x2, ``align_corners=False``, then conv 3x3): the latter has no
+            uneven kernel overlap, hence no checkerboard pattern.
     """
 
     in_channels: int = 3
@@ -128,8 +133,11 @@ class UNetConfig:
     skips: bool = True
     edge_kernel: int = 7
     residual: bool = False
+    upsample: str = "transpose"
 
     def __post_init__(self):
+        if self.upsample not in UPSAMPLE_KINDS:
+            raise ValueError(f"UNetConfig.upsample must be one of {UPSAMPLE_KINDS}, got {self.upsample!r}")
         _check_positive(self, "in_channels", "out_channels", "base_channels", "max_channels",
                         "spade_hidden", "edge_kernel")
         if self.edge_kernel % 2 != 1:
@@ -164,6 +172,7 @@ class BackgroundStreamConfig:
     edge_kernel: int = 7
     skips: bool = False
     keep_known: bool = False
+    upsample: str = "transpose"
 
     def __post_init__(self):
         _check_positive(self, "base_channels", "max_channels")
@@ -173,7 +182,7 @@ class BackgroundStreamConfig:
         return UNetConfig(in_channels=4, out_channels=3, cond_channels=0,
                           base_channels=self.base_channels, max_channels=self.max_channels,
                           n_down=self.n_down, n_res=self.n_res, n_spade_res=0, skips=self.skips,
-                          edge_kernel=self.edge_kernel, residual=self.keep_known)
+                          edge_kernel=self.edge_kernel, residual=self.keep_known, upsample=self.upsample)
 
 
 @dataclass(frozen=True)
@@ -195,6 +204,7 @@ class _SpadeStreamConfig:
     spade_hidden: int = 128
     edge_kernel: int = 7
     residual: bool = False
+    upsample: str = "transpose"
 
     def __post_init__(self):
         _check_positive(self, "topo_channels", "base_channels", "max_channels", "spade_hidden")
@@ -207,7 +217,7 @@ class _SpadeStreamConfig:
                           base_channels=self.base_channels, max_channels=self.max_channels, n_down=self.n_down,
                           n_res=self.n_res, n_spade_res=self.n_spade_res if topo else 0,
                           spade_hidden=self.spade_hidden, skips=True, edge_kernel=self.edge_kernel,
-                          residual=self.residual)
+                          residual=self.residual, upsample=self.upsample)
 
 
 @dataclass(frozen=True)
@@ -315,6 +325,15 @@ class GeneratorConfig(_PresetConfig):
             predicts a change of the ``coarse`` baseline image. Off = the official formulation.
             A small network on a short CPU budget cannot learn to copy the warped texture
             through its bottleneck; this is why the ``cpu`` preset turns it on (see README).
+        paste_known: outside the target silhouette (dilated by the seam band ``data.bg_dilate``:
+            ``GeneratorInputs.paste_mask``) the returned target image is the background stream's
+            ``I_b`` itself, ``paste_mask * I_b + (1 - paste_mask) * fused``; with ``refine_coarse``
+            ``I_b`` is the source exactly wherever the source shows background, so that background
+            is never repainted and the hole does not depend on the target's soft masks (the
+            single-stream baseline pastes the source on ``paste_mask * bg_mask``). Needs inputs
+            with ``paste_mask``. Off = the official fused image everywhere.
+        upsample: decoder upsampling of every U-Net, ``"transpose"`` (official) or ``"resize"``
+            (bilinear x2 + conv, no checkerboards); see :class:`UNetConfig`.
         single_stream_width_mult: width multiplier of the single-stream U-Net, chosen so that its
             parameter count is comparable to the split generator's (within ~10% for both presets).
         fusion_kernel: kernel of the two mask convolutions.
@@ -337,6 +356,8 @@ class GeneratorConfig(_PresetConfig):
     split_and_combine: bool = True
     background_skips: bool = False
     refine_coarse: bool = False
+    paste_known: bool = False
+    upsample: str = "transpose"
     single_stream_width_mult: float = 2.3
     fusion_kernel: int = 7
     edge_kernel: int = 7
@@ -348,6 +369,8 @@ class GeneratorConfig(_PresetConfig):
         _check_non_negative(self, "n_down", "n_res", "n_spade_res")
         if self.sampler not in SAMPLER_KINDS:
             raise ValueError(f"GeneratorConfig.sampler must be one of {SAMPLER_KINDS}, got {self.sampler!r}")
+        if self.upsample not in UPSAMPLE_KINDS:
+            raise ValueError(f"GeneratorConfig.upsample must be one of {UPSAMPLE_KINDS}, got {self.upsample!r}")
         if not self.single_stream_width_mult > 0:
             raise ValueError("GeneratorConfig.single_stream_width_mult must be > 0")
         # Build the derived configs once so that inconsistent combinations fail at construction.
@@ -368,7 +391,7 @@ class GeneratorConfig(_PresetConfig):
 
     def _widths(self) -> Dict[str, Any]:
         return dict(base_channels=self.base_channels, max_channels=self.max_channels, n_down=self.n_down,
-                    n_res=self.n_res, edge_kernel=self.edge_kernel)
+                    n_res=self.n_res, edge_kernel=self.edge_kernel, upsample=self.upsample)
 
     def background_stream(self) -> BackgroundStreamConfig:
         return BackgroundStreamConfig(skips=self.background_skips, keep_known=self.refine_coarse, **self._widths())
@@ -396,7 +419,8 @@ class GeneratorConfig(_PresetConfig):
         top = max(base, round(self.max_channels * self.single_stream_width_mult))
         return UNetConfig(in_channels=in_channels, out_channels=3, cond_channels=0, base_channels=base,
                           max_channels=top, n_down=self.n_down, n_res=self.n_res, n_spade_res=0,
-                          skips=True, edge_kernel=self.edge_kernel, residual=self.refine_coarse)
+                          skips=True, edge_kernel=self.edge_kernel, residual=self.refine_coarse,
+                          upsample=self.upsample)
 
 
 
@@ -443,7 +467,7 @@ GENERATOR_PRESETS: Dict[str, Dict[str, Any]] = {
                   single_stream_width_mult=2.3),
     "cpu": dict(base_channels=8, max_channels=64, n_down=3, n_res=2, n_spade_res=1,
                 spade_hidden=16, sampler_kernel=5, sampler_hidden=16, fusion_kernel=3, edge_kernel=3,
-                single_stream_width_mult=2.4, refine_coarse=True),
+                single_stream_width_mult=2.4, refine_coarse=True, paste_known=True, upsample="resize"),
 }
 
 DISCRIMINATOR_PRESETS: Dict[str, Dict[str, Any]] = {

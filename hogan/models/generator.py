@@ -94,7 +94,10 @@ class GeneratorOutput:
     """Generator results. Images ``(B, 3, H, W)`` in [-1, 1], masks ``(B, 1, H, W)`` in (0, 1).
 
     Attributes:
-        image: fused target image (Eq. 7). image_src: fused source reconstruction.
+        image: fused target image (Eq. 7; with ``paste_known`` ``I_b`` where ``paste_mask``).
+        image_src: fused source reconstruction (None when the forward ran with ``with_source=False``).
+        I_b_aux: the background stream's output on the self-supervised hole
+            (``inputs.aux_known`` / ``aux_fill``), None without one.
         I_h, I_o, I_b, M_h, M_f: target stream images and fusion masks;
         I_h_src, I_o_src, I_b_src, M_h_src, M_f_src: the same for the source reconstruction
         (``I_b_src`` is ``I_b``: one background serves both poses).
@@ -102,7 +105,7 @@ class GeneratorOutput:
     """
 
     image: torch.Tensor
-    image_src: torch.Tensor
+    image_src: Optional[torch.Tensor]
     I_h: Optional[torch.Tensor] = None
     I_o: Optional[torch.Tensor] = None
     I_b: Optional[torch.Tensor] = None
@@ -113,6 +116,7 @@ class GeneratorOutput:
     I_b_src: Optional[torch.Tensor] = None
     M_h_src: Optional[torch.Tensor] = None
     M_f_src: Optional[torch.Tensor] = None
+    I_b_aux: Optional[torch.Tensor] = None
 
     @property
     def has_masks(self) -> bool:
@@ -126,6 +130,9 @@ def _check_inputs(inputs: GeneratorInputs, config: GeneratorConfig) -> None:
     f = config.downsample_factor
     if h % f or w % f:
         raise ValueError(f"image size {h}x{w} must be a multiple of 2**n_down = {f}")
+    if config.paste_known and inputs.paste_mask is None:
+        raise ValueError("this generator has paste_known=True: its inputs need paste_mask (GeometryPipeline "
+                         "provides it)")
     for name, want in (("topo_hand", config.hand_topo_channels), ("topo_obj", config.obj_topo_channels)):
         got = getattr(inputs.tgt, name).shape[1]
         if got != want:
@@ -137,8 +144,12 @@ def _check_inputs(inputs: GeneratorInputs, config: GeneratorConfig) -> None:
 class Generator(nn.Module):
     """HOGAN's split-and-combine generator.
 
-    ``forward(inputs: GeneratorInputs) -> GeneratorOutput``. Topology maps enter only through SPADE
-    (and are ignored where the config switches topology off); the sampler follows ``config.sampler``.
+    ``forward(inputs: GeneratorInputs, with_source=True) -> GeneratorOutput``. Topology maps enter
+    only through SPADE (and are ignored where the config switches topology off); the sampler
+    follows ``config.sampler``. ``with_source=False`` (inference) skips the source reconstruction
+    (the source object pass, the hand source decoder and the source fusion); the target image is
+    the same. The background stream starts its hole from ``inputs.bg_fill`` when given; with
+    ``inputs.aux_known`` it also inpaints that self-supervised hole (``I_b_aux``).
     """
 
     def __init__(self, config: GeneratorConfig = GeneratorConfig()):
@@ -149,34 +160,67 @@ class Generator(nn.Module):
         self.hand = HandStream(config.hand_stream())
         self.fusion = FusionHeads(config.fusion())
 
-    def forward(self, inputs: GeneratorInputs) -> GeneratorOutput:
+    def forward(self, inputs: GeneratorInputs, with_source: bool = True) -> GeneratorOutput:
         _check_inputs(inputs, self.config)
         src, tgt = inputs.src, inputs.tgt
         b = inputs.shape[0]
-        I_b, f_b = self.background(inputs.src_image, inputs.bg_mask)
-        # Source and target object passes share weights and InstanceNorm is per sample, so one
-        # pass on the stacked batch gives exactly the two separate results.
-        topo_obj = torch.cat([tgt.topo_obj, src.topo_obj]) if self.config.object_topology else None
-        I_o_all, f_o_all = self.object(torch.cat([tgt.coarse, src.coarse]),
-                                       torch.cat([tgt.mask_obj, src.mask_obj]), topo_obj)
-        I_o, I_o_src = I_o_all[:b], I_o_all[b:]
-        f_o, f_o_src = f_o_all[:b], f_o_all[b:]
+        I_b_aux = None
+        if inputs.aux_known is not None:
+            # The real and the self-supervised hole in one pass (the stream is per sample).
+            I_b_all, f_b_all = self.background(torch.cat([inputs.src_image, inputs.src_image]),
+                                               torch.cat([inputs.bg_mask, inputs.aux_known]),
+                                               _cat_fill(inputs.bg_fill, inputs.aux_fill, inputs, self.background))
+            I_b, I_b_aux, f_b = I_b_all[:b], I_b_all[b:], f_b_all[:b]
+        else:
+            I_b, f_b = self.background(inputs.src_image, inputs.bg_mask, inputs.bg_fill)
+        topo_obj = None
+        if with_source:
+            # Source and target object passes share weights and InstanceNorm is per sample, so one
+            # pass on the stacked batch gives exactly the two separate results.
+            if self.config.object_topology:
+                topo_obj = torch.cat([tgt.topo_obj, src.topo_obj])
+            I_o_all, f_o_all = self.object(torch.cat([tgt.coarse, src.coarse]),
+                                           torch.cat([tgt.mask_obj, src.mask_obj]), topo_obj)
+            I_o, I_o_src = I_o_all[:b], I_o_all[b:]
+            f_o, f_o_src = f_o_all[:b], f_o_all[b:]
+        else:
+            I_o, f_o = self.object(tgt.coarse, tgt.mask_obj, tgt.topo_obj if self.config.object_topology else None)
         hand = self.hand(inputs.src_image, src.mask_hand, src.topo_hand, tgt.coarse, tgt.mask_hand,
-                         tgt.topo_hand, tgt.flow, tgt.flow_valid)
+                         tgt.topo_hand, tgt.flow, tgt.flow_valid, with_source=with_source)
         M_h, M_f = self.fusion(hand.features, f_o, f_b, tgt.mask_hand, tgt.mask_fg)
+        image = fuse(hand.image, I_o, I_b, M_h, M_f)
+        if self.config.paste_known:
+            keep = inputs.paste_mask
+            image = I_b * keep + image * (1 - keep)
+        if not with_source:
+            return GeneratorOutput(image=image, image_src=None, I_h=hand.image, I_o=I_o, I_b=I_b, M_h=M_h, M_f=M_f,
+                                   I_b_aux=I_b_aux)
         M_h_src, M_f_src = self.fusion(hand.features_src, f_o_src, f_b, src.mask_hand, src.mask_fg)
         return GeneratorOutput(
-            image=fuse(hand.image, I_o, I_b, M_h, M_f),
+            image=image,
             image_src=fuse(hand.image_src, I_o_src, I_b, M_h_src, M_f_src),
             I_h=hand.image, I_o=I_o, I_b=I_b, M_h=M_h, M_f=M_f,
-            I_h_src=hand.image_src, I_o_src=I_o_src, I_b_src=I_b, M_h_src=M_h_src, M_f_src=M_f_src)
+            I_h_src=hand.image_src, I_o_src=I_o_src, I_b_src=I_b, M_h_src=M_h_src, M_f_src=M_f_src,
+            I_b_aux=I_b_aux)
+
+
+def _cat_fill(bg_fill, aux_fill, inputs: GeneratorInputs, stream: BackgroundStream):
+    """Stacked fills of the real and the auxiliary hole (push-pull where ``bg_fill`` is None)."""
+    if not stream.config.keep_known:
+        return None
+    from hogan.models.fill import push_pull_fill
+
+    first = bg_fill if bg_fill is not None else push_pull_fill(inputs.src_image, inputs.bg_mask)
+    return torch.cat([first, aux_fill])
 
 
 def coarse_composite(inputs: GeneratorInputs, maps) -> torch.Tensor:
     """The no-learning image of one pose: ``maps.coarse`` inside the rendered hand-object mask,
-    the source image elsewhere; ``(B, 3, H, W)`` in [-1, 1] (the ``coarse`` baseline of test.py)."""
+    elsewhere ``inputs.bg_fill`` when the inputs carry one, else the source image;
+    ``(B, 3, H, W)`` in [-1, 1] (the single-stream baseline's starting point)."""
     fg = maps.mask_fg
-    return maps.coarse * fg + inputs.src_image * (1 - fg)
+    background = inputs.src_image if inputs.bg_fill is None else inputs.bg_fill
+    return maps.coarse * fg + background * (1 - fg)
 
 
 def single_stream_input(inputs: GeneratorInputs, maps) -> torch.Tensor:
@@ -200,12 +244,17 @@ class SingleStreamGenerator(nn.Module):
         self.config = config
         self.net = UNet(config.single_stream())
 
-    def forward(self, inputs: GeneratorInputs) -> GeneratorOutput:
+    def forward(self, inputs: GeneratorInputs, with_source: bool = True) -> GeneratorOutput:
         _check_inputs(inputs, self.config)
         b = inputs.shape[0]
-        x = torch.cat([single_stream_input(inputs, inputs.tgt), single_stream_input(inputs, inputs.src)])
+        poses = (inputs.tgt, inputs.src) if with_source else (inputs.tgt,)
+        x = torch.cat([single_stream_input(inputs, m) for m in poses])
         base = None
         if self.config.refine_coarse:
-            base = torch.cat([coarse_composite(inputs, inputs.tgt), coarse_composite(inputs, inputs.src)])
+            base = torch.cat([coarse_composite(inputs, m) for m in poses])
         images, _ = self.net(x, base=base)
-        return GeneratorOutput(image=images[:b], image_src=images[b:])
+        image = images[:b]
+        if self.config.paste_known:
+            keep = inputs.paste_mask * inputs.bg_mask
+            image = inputs.src_image * keep + image * (1 - keep)
+        return GeneratorOutput(image=image, image_src=images[b:] if with_source else None)

@@ -112,14 +112,27 @@ class GeneratorInputs:
         src_image: ``(B, 3, H, W)`` in [-1, 1], the real source image.
         src: :class:`PoseMaps` of the source pose (its ``flow`` is zero).
         tgt: :class:`PoseMaps` of the target pose (``flow`` = source<-target).
-        bg_mask: ``(B, 1, H, W)`` in {0, 1}, 1 where the background is known (outside the dilated
-            union of source and target foreground).
+        bg_mask: ``(B, 1, H, W)`` in {0, 1}, 1 where the background stream may treat the source
+            as known background (see ``GeometryPipeline``'s ``bg_known``).
+        bg_fill: optional ``(B, 3, H, W)`` in [-1, 1], a first guess of the whole background
+            (equal to ``src_image`` where ``bg_mask`` is 1; e.g. TELEA); None = the background
+            stream's own push-pull fill.
+        paste_mask: optional ``(B, 1, H, W)`` in {0, 1}, target background outside the seam band:
+            a generator with ``paste_known`` returns its background image there (see
+            ``GeneratorConfig.paste_known``).
+        aux_known, aux_fill: optional self-supervised background hole for training: a known mask
+            ``(B, 1, H, W)`` with extra silhouette-shaped holes cut out of ``bg_mask`` (where the
+            truth ``src_image`` is known) and its fill ``(B, 3, H, W)``; both or neither.
     """
 
     src_image: torch.Tensor
     src: PoseMaps
     tgt: PoseMaps
     bg_mask: torch.Tensor
+    bg_fill: Optional[torch.Tensor] = None
+    paste_mask: Optional[torch.Tensor] = None
+    aux_known: Optional[torch.Tensor] = None
+    aux_fill: Optional[torch.Tensor] = None
 
     def __post_init__(self):
         dims = check_tensor(self.src_image, "GeneratorInputs.src_image", ("B", 3, "H", "W"), "float")
@@ -141,6 +154,19 @@ class GeneratorInputs:
                              f"{self.src_image.device}")
         _check_range(self.src_image, "GeneratorInputs.src_image", -1.0, 1.0)
         _check_binary(self.bg_mask, "GeneratorInputs.bg_mask")
+        if (self.aux_known is None) != (self.aux_fill is None):
+            raise ValueError("GeneratorInputs.aux_known and aux_fill must be given together")
+        for name, ch in (("bg_fill", 3), ("paste_mask", 1), ("aux_known", 1), ("aux_fill", 3)):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            check_tensor(value, f"GeneratorInputs.{name}", ("B", ch, "H", "W"), "float", dims)
+            if value.device != self.src_image.device:
+                raise ValueError(f"GeneratorInputs.{name} is on {value.device}, src_image on {self.src_image.device}")
+            if ch == 1:
+                _check_binary(value, f"GeneratorInputs.{name}")
+            else:
+                _check_range(value, f"GeneratorInputs.{name}", -1.0, 1.0)
 
     @property
     def shape(self):
@@ -150,8 +176,12 @@ class GeneratorInputs:
 
     def to(self, *args, **kwargs) -> "GeneratorInputs":
         """Move / cast every tensor (arguments as ``Tensor.to``)."""
-        return GeneratorInputs(self.src_image.to(*args, **kwargs), self.src.to(*args, **kwargs),
-                               self.tgt.to(*args, **kwargs), self.bg_mask.to(*args, **kwargs))
+        def move(x):
+            return None if x is None else x.to(*args, **kwargs)
+
+        return GeneratorInputs(move(self.src_image), self.src.to(*args, **kwargs), self.tgt.to(*args, **kwargs),
+                               move(self.bg_mask), move(self.bg_fill), move(self.paste_mask), move(self.aux_known),
+                               move(self.aux_fill))
 
 
 def pose_condition_channels(hand_topo_channels: int = 3, obj_topo_channels: int = 3) -> int:

@@ -29,9 +29,11 @@ class BackgroundStream(nn.Module):
     Forward:
         src_image: ``(B, 3, H, W)`` in [-1, 1]; bg_mask: ``(B, 1, H, W)`` in {0, 1}, 1 where the
         background is known. The network sees ``cat(src_image * bg_mask, bg_mask)``.
+        fill: optional ``(B, 3, H, W)`` in [-1, 1], the hole's first guess (e.g. TELEA); None =
+        :func:`~hogan.models.fill.push_pull_fill` of the known pixels. Only read with ``keep_known``.
         Returns ``(I_b, features)``: ``(B, 3, H, W)`` in [-1, 1] and ``(B, base, H, W)``. With
         ``config.keep_known`` ``I_b`` equals ``src_image`` where ``bg_mask`` is 1 and, in the hole, a
-        learned change of :func:`~hogan.models.fill.push_pull_fill` (exactly the fill at init).
+        learned change of the fill (exactly the fill at init).
     """
 
     def __init__(self, config: BackgroundStreamConfig = BackgroundStreamConfig()):
@@ -39,13 +41,18 @@ class BackgroundStream(nn.Module):
         self.config = config
         self.net = UNet(config.unet())
 
-    def forward(self, src_image: torch.Tensor, bg_mask: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, src_image: torch.Tensor, bg_mask: torch.Tensor,
+                fill: Optional[torch.Tensor] = None) -> Tuple[torch.Tensor, torch.Tensor]:
         dims = check_tensor(src_image, "src_image", ("B", 3, "H", "W"), "float")
         check_tensor(bg_mask, "bg_mask", ("B", 1, "H", "W"), "float", dims)
         x = torch.cat([src_image * bg_mask, bg_mask], 1)
         if not self.config.keep_known:
             return self.net(x)
-        image, features = self.net(x, base=push_pull_fill(src_image, bg_mask))
+        if fill is None:
+            fill = push_pull_fill(src_image, bg_mask)
+        else:
+            check_tensor(fill, "fill", ("B", 3, "H", "W"), "float", dims)
+        image, features = self.net(x, base=fill)
         return src_image * bg_mask + image * (1 - bg_mask), features
 
 
@@ -84,8 +91,8 @@ class HandStreamOutput:
 
     image: torch.Tensor
     features: torch.Tensor
-    image_src: torch.Tensor
-    features_src: torch.Tensor
+    image_src: Optional[torch.Tensor]
+    features_src: Optional[torch.Tensor]
 
 
 class HandStream(nn.Module):
@@ -108,6 +115,8 @@ class HandStream(nn.Module):
         tgt_coarse: 3 ch in [-1, 1]; tgt_mask_hand: 1 ch {0, 1}; tgt_topo_hand: Ch ch;
         flow: 2 ch source<-target pixel flow (full resolution); flow_valid: 1 ch {0, 1}.
         The topology maps are not read when ``config.use_topology`` is off (may be None).
+        with_source: decode the source branch's own image (training: source reconstruction);
+            False skips that decoder (inference) and leaves ``image_src`` / ``features_src`` None.
     Returns :class:`HandStreamOutput`.
     """
 
@@ -122,7 +131,7 @@ class HandStream(nn.Module):
             for i in range(self.target_net.num_stages))
 
     def forward(self, src_image, src_mask_hand, src_topo_hand, tgt_coarse, tgt_mask_hand, tgt_topo_hand,
-                flow, flow_valid) -> HandStreamOutput:
+                flow, flow_valid, with_source: bool = True) -> HandStreamOutput:
         dims = check_tensor(src_image, "src_image", ("B", 3, "H", "W"), "float")
         check_tensor(src_mask_hand, "src_mask_hand", ("B", 1, "H", "W"), "float", dims)
         check_tensor(tgt_coarse, "tgt_coarse", ("B", 3, "H", "W"), "float", dims)
@@ -151,8 +160,10 @@ class HandStream(nn.Module):
             if i < n_down - 1:
                 skips_s.append(h_s)
                 skips_t.append(h_t)
-        feat_s = self.source_net.decode(h_s, skips_s)
         feat_t = self.target_net.decode(h_t, skips_t)
         res = self.config.residual
-        return HandStreamOutput(self.target_net.to_image(feat_t, x_t if res else None), feat_t,
-                                self.source_net.to_image(feat_s, x_s if res else None), feat_s)
+        image_t = self.target_net.to_image(feat_t, x_t if res else None)
+        if not with_source:
+            return HandStreamOutput(image_t, feat_t, None, None)
+        feat_s = self.source_net.decode(h_s, skips_s)
+        return HandStreamOutput(image_t, feat_t, self.source_net.to_image(feat_s, x_s if res else None), feat_s)

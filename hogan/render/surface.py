@@ -302,6 +302,8 @@ class SurfaceMaps:
         topo_tgt, topo_src: ``(B, 4, H, W)`` topology maps ``[u_c, v_c, is_hand, is_obj]``.
         flow_src_from_tgt: ``(B, 2, H, W)`` pixels, see the module docs.
         flow_valid: ``(B, 1, H, W)`` target hand pixels visible in the source.
+        tgt_visible: ``(B, 1, H, W)`` target foreground (hand or object) pixels whose surface
+            point is visible in the source (same test as ``flow_valid``, both parts).
         mask_hand_src, mask_obj_src, mask_hand_tgt, mask_obj_tgt: ``(B, 1, H, W)``.
         frag_src, frag_tgt: the two rasterizations.
     """
@@ -318,6 +320,7 @@ class SurfaceMaps:
     topo_src: torch.Tensor
     flow_src_from_tgt: torch.Tensor
     flow_valid: torch.Tensor
+    tgt_visible: torch.Tensor
     mask_hand_src: torch.Tensor
     mask_obj_src: torch.Tensor
     mask_hand_tgt: torch.Tensor
@@ -514,7 +517,8 @@ def build_surface_maps(
         base = pixel_grid(height, width, device=dev).view(1, -1, 2)
         fg_t = (face_t >= 0)[..., None]
         flow = torch.where(fg_t, xy_src - base, torch.zeros_like(xy_src))
-        flow_vis = _visible(face_t, pts_t_in_src[..., 2], xy_src, frag_s, fh, depth_tol) & (face_t < fh)
+        fg_vis = _visible(face_t, pts_t_in_src[..., 2], xy_src, frag_s, fh, depth_tol)
+        flow_vis = fg_vis & (face_t < fh)
         flow = flow.view(bsz, height, width, 2).permute(0, 3, 1, 2).contiguous()
         flow_valid = flow_vis.view(bsz, 1, height, width).float()
 
@@ -531,6 +535,7 @@ def build_surface_maps(
         topo_src=topo_src,
         flow_src_from_tgt=flow,
         flow_valid=flow_valid,
+        tgt_visible=fg_vis.view(bsz, 1, height, width).float(),
         mask_hand_src=hand_s,
         mask_obj_src=obj_s,
         mask_hand_tgt=hand_t,

@@ -39,7 +39,11 @@ class DataConfig:
         ycb_root: YCB models root for real data (else ``$HOGAN_YCB_ROOT``).
         obj_max_faces: face budget of object meshes in the atlas.
         atlas_size: chart side of the unified surface space.
-        bg_dilate: dilation (pixels, odd) of the foreground when masking the known background.
+        bg_dilate: seam band (odd kernel, pixels) by which silhouettes are dilated when masking
+            the known background; 1 = none (exact masks, the synthetic set).
+        bg_known, hole_fill, hand_fill, inpaint_radius: how the geometry pipeline makes the known
+            background mask, the hole's first guess and the hand's unseen texels (see
+            :class:`hogan.pipeline.GeometryPipeline`); the defaults are the official forms.
         num_workers: DataLoader workers.
         repeats: pairs drawn per frame and epoch.
     """
@@ -53,6 +57,10 @@ class DataConfig:
     obj_max_faces: int = 2000
     atlas_size: int = 128
     bg_dilate: int = 9
+    bg_known: str = "union"
+    hole_fill: str = "push_pull"
+    hand_fill: str = "constant"
+    inpaint_radius: float = 5.0
     num_workers: int = 0
     repeats: int = 1
 
@@ -65,6 +73,17 @@ class DataConfig:
             raise ValueError(f"data.bg_dilate must be a positive odd number, got {self.bg_dilate}")
         if self.num_workers < 0 or self.repeats < 1:
             raise ValueError("data.num_workers must be >= 0 and data.repeats >= 1")
+        for name, allowed in (("bg_known", ("union", "source")), ("hole_fill", ("push_pull", "telea")),
+                              ("hand_fill", ("constant", "telea"))):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"data.{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if not (isinstance(self.inpaint_radius, (int, float)) and self.inpaint_radius > 0):
+            raise ValueError(f"data.inpaint_radius must be a positive number, got {self.inpaint_radius!r}")
+
+    def pipeline_kwargs(self) -> Dict[str, Any]:
+        """Keyword arguments of :class:`hogan.pipeline.GeometryPipeline` this config sets."""
+        return dict(atlas_size=self.atlas_size, bg_dilate=self.bg_dilate, bg_known=self.bg_known,
+                    hole_fill=self.hole_fill, hand_fill=self.hand_fill, inpaint_radius=float(self.inpaint_radius))
 
 
 @dataclass(frozen=True)

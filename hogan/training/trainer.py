@@ -272,8 +272,7 @@ class Trainer:
             if not self.is_main:
                 self.base, self.pairs = build_pair_dataset(cfg, "train")
         hand, objects = build_assets(cfg, self.base)
-        self.pipeline = GeometryPipeline(hand, objects, atlas_size=cfg.data.atlas_size, bg_dilate=cfg.data.bg_dilate,
-                                         device=self.device)
+        self.pipeline = GeometryPipeline(hand, objects, device=self.device, **cfg.data.pipeline_kwargs())
         self.sampler = EpochSampler(len(self.pairs), seed=cfg.train.seed, rank=self.rank, world=self.world)
         self.batch_size = cfg.optim.batch_size
         self.steps_per_epoch = len(self.sampler) // self.batch_size
@@ -415,7 +414,7 @@ class Trainer:
             for group in opt.param_groups:
                 group["lr"] = lr
         t0 = time.perf_counter()
-        inputs, maps = self.pipeline.generator_inputs(batch)
+        inputs, maps = self.pipeline.generator_inputs(batch, aux_hole=self.loss_cfg.lambda_hole > 0)
         target = batch["tgt"]["image"].to(self.device).float()
         t_maps = time.perf_counter() - t0
         self.G_train.train()
@@ -509,7 +508,7 @@ class Trainer:
                             fh.write(json.dumps(record) + "\n")
                         line = (f"step {step}/{self.total_steps} ep {self.state.epoch} | G {last['loss/total']:.3f} "
                                 f"(adv {last['loss/adv']:.3f} rec {last['loss/rec']:.3f} perc {last['loss/perc']:.3f} "
-                                f"mask {last['loss/mask']:.3f}) D {last['loss/d']:.3f} | lr {last['lr']:.2e} | "
+                                f"mask {last['loss/mask']:.3f} l1 {last['loss/l1']:.3f} hole {last['loss/hole']:.3f}) D {last['loss/d']:.3f} | lr {last['lr']:.2e} | "
                                 f"{last['time/step_s']:.2f} s/step, maps {100 * last['time/maps_share']:.1f}%")
                         bar.write(line)
                         if self.writer is not None:

@@ -38,7 +38,8 @@ def test_generator_losses_terms_and_total():
                      lambda_tv=0.1)
     out = G(inputs)
     losses = compute_generator_losses(out, inputs, target, D, PerceptualLoss("dfeat"), cfg)
-    assert set(losses) == {"adv", "rec", "perc", "mask", "tv", "total"}
+    assert set(losses) == {"adv", "rec", "perc", "mask", "tv", "l1", "hole", "total"}
+    assert float(losses["l1"]) == 0 and float(losses["hole"]) == 0  # off by default (the paper's Eq. 10)
     assert all(v.dim() == 0 and torch.isfinite(v) for v in losses.values())
     expected = 0.5 * losses["adv"] + 3 * losses["rec"] + 2 * losses["perc"] + 0.7 * losses["mask"] + 0.1 * losses["tv"]
     torch.testing.assert_close(losses["total"], expected)
@@ -49,6 +50,47 @@ def test_generator_losses_terms_and_total():
     assert all(p.grad is None for p in D.parameters())  # D gets nothing from the G step
     assert all(p.requires_grad for p in D.parameters())  # and is left trainable
     assert sum(p.grad.abs().sum() for p in G.parameters() if p.grad is not None) > 0
+
+
+def _with_aux_hole(inputs):
+    import dataclasses
+
+    from hogan.models import push_pull_fill
+
+    cut = torch.zeros_like(inputs.bg_mask)
+    cut[..., 2:10, 3:12] = 1
+    aux_known = inputs.bg_mask * (1 - cut)
+    return dataclasses.replace(inputs, aux_known=aux_known, aux_fill=push_pull_fill(inputs.src_image, aux_known))
+
+
+def test_target_l1_and_self_supervised_hole_terms():
+    G, D, inputs, target = _setup(refine_coarse=True)
+    inputs = _with_aux_hole(inputs)
+    cfg = LossConfig(perceptual="dfeat", lambda_l1=4.0, lambda_hole=3.0)
+    out = G(inputs)
+    assert out.I_b_aux is not None
+    # the auxiliary pass is the background stream on the cut mask, independent of the real pass
+    alone, _ = G.background(inputs.src_image, inputs.aux_known, inputs.aux_fill)
+    torch.testing.assert_close(out.I_b_aux, alone, rtol=0, atol=1e-6)
+    losses = compute_generator_losses(out, inputs, target, D, PerceptualLoss("dfeat"), cfg)
+    torch.testing.assert_close(losses["l1"], (out.image - target).abs().mean())
+    region = (inputs.bg_mask - inputs.aux_known).expand(-1, 3, -1, -1) > 0
+    naive = (out.I_b_aux - inputs.src_image).abs()[region].mean()
+    torch.testing.assert_close(losses["hole"], naive)
+    expected = (losses["adv"] + 10 * losses["rec"] + 10 * losses["perc"] + losses["mask"] + losses["tv"]
+                + 4 * losses["l1"] + 3 * losses["hole"])
+    torch.testing.assert_close(losses["total"], expected)
+    losses["hole"].backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in G.background.parameters())
+    assert all(p.grad is None for p in G.hand.parameters())  # the hole term reaches the background only
+
+
+def test_losses_refuse_an_output_without_source_reconstruction():
+    G, D, inputs, target = _setup()
+    with torch.no_grad():
+        out = G(inputs, with_source=False)
+    with pytest.raises(ValueError, match="with_source=False"):
+        compute_generator_losses(out, inputs, target, D, PerceptualLoss("dfeat"), LossConfig(perceptual="dfeat"))
 
 
 def test_discriminator_loss_detaches_the_fake():

@@ -267,3 +267,88 @@ def test_cpu_preset_refines_and_paper_preset_is_official():
     assert not GeneratorConfig.preset("paper").refine_coarse
     G = build_generator(GeneratorConfig(**TINY))
     assert not hasattr(G.fusion, "prior_gain")
+
+
+def _classical_inputs(inputs):
+    """Dummy inputs with a given hole fill and a paste mask (as the pipeline's telea options make)."""
+    import dataclasses
+
+    fill = inputs.src_image * inputs.bg_mask + 0.25 * (1 - inputs.bg_mask)
+    return dataclasses.replace(inputs, bg_fill=fill, paste_mask=1 - inputs.tgt.mask_fg)
+
+
+def test_paste_known_returns_the_background_image_off_the_target_silhouette(inputs):
+    torch.manual_seed(0)
+    G = build_generator(GeneratorConfig(**TINY, refine_coarse=True, paste_known=True))
+    x = _classical_inputs(inputs)
+    with torch.no_grad():
+        G.background.net.head[0].weight.normal_(0, 0.5)   # a background that changes its hole
+        out = G(x)
+    paste = x.paste_mask.expand_as(out.image) > 0
+    known = paste & (x.bg_mask.expand_as(out.image) > 0)
+    hole = paste & ~known
+    assert known.any() and hole.any()
+    assert torch.equal(out.image[known], x.src_image[known])      # the source, exactly
+    assert torch.equal(out.image[hole], out.I_b[hole])            # the background stream, no mask leak
+    assert not torch.allclose(out.I_b[hole], x.bg_fill[hole], atol=1e-2)
+    plain = build_generator(GeneratorConfig(**TINY, refine_coarse=True))
+    plain.load_state_dict(G.state_dict())
+    with torch.no_grad():
+        ref = plain(x).image
+    assert not torch.equal(ref[known], x.src_image[known])        # without pasting M_f mixes the streams in
+    torch.testing.assert_close(out.image[~paste], ref[~paste], rtol=0, atol=0)
+    # the single-stream baseline pastes the source where it is known
+    S = build_generator(GeneratorConfig(**TINY, refine_coarse=True, paste_known=True, split_and_combine=False))
+    with torch.no_grad():
+        s_out = S(x).image
+    assert torch.equal(s_out[known], x.src_image[known])
+    with pytest.raises(ValueError, match="paste_mask"):
+        G(inputs)   # dummy inputs without paste_mask
+
+
+def test_background_stream_starts_from_the_given_fill(inputs):
+    torch.manual_seed(0)
+    G = build_generator(GeneratorConfig(**TINY, refine_coarse=True, paste_known=True))
+    x = _classical_inputs(inputs)
+    with torch.no_grad():
+        out = G(x)
+    hole = (1 - x.bg_mask).expand_as(out.I_b) > 0
+    torch.testing.assert_close(out.I_b[hole], torch.full_like(out.I_b[hole], 0.25), rtol=0, atol=2e-3)
+
+
+def test_with_source_false_gives_the_same_target_image(inputs):
+    torch.manual_seed(0)
+    for kw in (dict(), dict(refine_coarse=True, paste_known=True), dict(split_and_combine=False)):
+        G = build_generator(GeneratorConfig(**TINY, **kw)).eval()
+        x = _classical_inputs(inputs)
+        with torch.no_grad():
+            full, fast = G(x), G(x, with_source=False)
+        torch.testing.assert_close(fast.image, full.image, rtol=0, atol=1e-6)
+        assert fast.image_src is None and full.image_src is not None
+
+
+def test_resize_decoder_has_no_checkerboard_on_a_constant_input():
+    """A transposed 3x3 stride-2 conv of a constant map is periodic with period 2 (uneven kernel
+    overlap); bilinear x2 + conv is constant away from the zero-padded border."""
+    from hogan.models.blocks import UpBlock
+
+    torch.manual_seed(0)
+    x = torch.ones(1, 4, 8, 8)
+    for kind, periodic in (("transpose", True), ("resize", False)):
+        up = UpBlock(4, 3, upsample=kind)
+        with torch.no_grad():
+            y = up.up[:-2](x)[0, :, 2:-2, 2:-2]   # before the norm and ReLU
+        spread = float((y - y.mean((1, 2), keepdim=True)).abs().max())
+        if periodic:
+            assert spread > 1e-3
+            torch.testing.assert_close(y[:, ::2, ::2], y[:, 2::2, 2::2][:, :1, :1].expand_as(y[:, ::2, ::2]))
+        else:
+            assert spread < 1e-5
+    with pytest.raises(ValueError, match="upsample"):
+        GeneratorConfig(**TINY, upsample="pixelshuffle")
+
+
+def test_cpu_preset_pastes_and_resizes():
+    cpu, paper = GeneratorConfig.preset("cpu"), GeneratorConfig.preset("paper")
+    assert cpu.paste_known and cpu.upsample == "resize"
+    assert not paper.paste_known and paper.upsample == "transpose"
