@@ -14,7 +14,9 @@ python test.py [--checkpoint assets/hogan_synthetic.pt] --out DIR [--config CFG]
   background hole the source foreground hid (``hole``) and the background both images show
   (``known_bg``), with each region's share of the pixels. ``period2_energy`` is the mean share of
   the generated images' spectral energy at period 2 (checkerboards; the same for the targets in
-  ``period2_energy_target``).
+  ``period2_energy_target``), and ``period2_mse_error`` the part of the (mean-removed) squared error
+  ``generated - target`` that lies at period 2 (an absolute figure, [0, 1] units squared, comparable
+  between models: what the generator adds as checkerboards).
 * Methods: ``hogan`` (the generator), and the no-learning baselines ``coarse`` (the coarse target
   over the source), ``classical`` (TELEA-completed hand texels and TELEA hole over the known
   source background) and ``copy_source``.
@@ -113,7 +115,7 @@ def main(argv=None) -> int:
     from tqdm import tqdm
 
     regions = RegionMetrics()
-    p2 = {"generated": 0.0, "target": 0.0}
+    p2 = {"generated": 0.0, "target": 0.0, "error": 0.0}
     k = 0
     for start in tqdm(range(0, len(pairs), args.batch_size), desc=f"test ({args.method})", unit="batch"):
         items = [dataset[i] for i in range(start, min(len(pairs), start + args.batch_size))]
@@ -128,6 +130,9 @@ def main(argv=None) -> int:
                                                        maps.tgt_visible))
         p2["generated"] += float(period2_energy(pred01).sum())
         p2["target"] += float(period2_energy(target01).sum())
+        err = pred01 - target01
+        err_power = (err - err.mean((2, 3), keepdim=True)).square().mean((1, 2, 3)).double()
+        p2["error"] += float((period2_energy(err) * err_power).sum())
         if not args.no_images:
             for b in range(target.shape[0]):
                 stem = f"{k:04d}_{batch['src']['seq'][b]}_{batch['src']['frame'][b]}_{batch['tgt']['frame'][b]}"
@@ -143,6 +148,7 @@ def main(argv=None) -> int:
               "checkpoint": os.path.abspath(ckpt) if (ckpt and need_g) else None, "num_pairs": len(pairs),
               "metrics": metrics, "regions": regions.compute(),
               "period2_energy": p2["generated"] / len(pairs), "period2_energy_target": p2["target"] / len(pairs),
+              "period2_mse_error": p2["error"] / len(pairs),
               "unavailable": unavailable, "versions": suite.versions,
               "data": cfg.to_dict()["data"]}
     atomic_write_bytes(os.path.join(args.out, "metrics.json"), json.dumps(result, indent=1, allow_nan=True).encode())

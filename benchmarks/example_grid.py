@@ -1,10 +1,12 @@
 """Assemble a picture grid of test pairs from a ``test.py`` image folder.
 
-python benchmarks/example_grid.py --images results/hogan/images --out assets/results_examples.png --rows 6
+python benchmarks/example_grid.py --images results/hogan/images --out assets/results_examples.png --rows 6 \
+    [--extra results/classical/images]
 
-Columns: source | coarse target (unified surface space) | generated | ground truth; one row per
-pair, ``--rows`` pairs spread evenly over the folder's pairs (sorted by file stem). Written as PNG
-(temp file, then ``os.replace``).
+Columns: source | coarse target (unified surface space) | [the ``generated`` image of each
+``--extra`` folder, e.g. the ``classical`` baseline from ``test.py --method classical``, same pairs] |
+generated | ground truth; one row per pair, ``--rows`` pairs spread evenly over the folder's pairs
+(sorted by file stem). Written as PNG (temp file, then ``os.replace``).
 """
 import argparse
 import glob
@@ -16,7 +18,6 @@ import numpy as np
 from PIL import Image
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-COLUMNS = ("source", "coarse", "generated", "target")
 
 
 def main(argv=None) -> int:
@@ -27,6 +28,8 @@ def main(argv=None) -> int:
     p.add_argument("--images", required=True, help="test.py's DIR/images folder")
     p.add_argument("--out", required=True, help="output PNG")
     p.add_argument("--rows", type=int, default=6)
+    p.add_argument("--extra", action="append", default=[],
+                   help="another test.py images folder of the same pairs; its generated images become a column")
     p.add_argument("--scale", type=int, default=2, help="integer upscaling (nearest) of every tile")
     p.add_argument("--gap", type=int, default=4, help="white pixels between tiles")
     args = p.parse_args(argv)
@@ -39,8 +42,11 @@ def main(argv=None) -> int:
     rows = []
     for stem in picks:
         tiles = []
-        for col in COLUMNS:
-            path = f"{stem}_{col}.png"
+        name = os.path.basename(stem)
+        paths = [f"{stem}_source.png", f"{stem}_coarse.png"]
+        paths += [os.path.join(extra, f"{name}_generated.png") for extra in args.extra]
+        paths += [f"{stem}_generated.png", f"{stem}_target.png"]
+        for path in paths:
             if not os.path.exists(path):
                 raise SystemExit(f"missing {path}")
             img = np.asarray(Image.open(path).convert("RGB"))
@@ -54,7 +60,8 @@ def main(argv=None) -> int:
     buf = io.BytesIO()
     Image.fromarray(grid).save(buf, format="PNG", optimize=True)
     atomic_write_bytes(args.out, buf.getvalue())
-    print(f"[hogan] wrote {args.out} ({len(picks)} pairs, columns: {' | '.join(COLUMNS)})")
+    cols = ["source", "coarse"] + [f"generated ({e})" for e in args.extra] + ["generated", "target"]
+    print(f"[hogan] wrote {args.out} ({len(picks)} pairs, columns: {' | '.join(cols)})")
     return 0
 
 

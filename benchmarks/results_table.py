@@ -4,9 +4,10 @@ python benchmarks/results_table.py --hogan assets/hogan_synthetic.pt \
     --variant bilinear=runs/syn_bilinear/export.pt --variant none=runs/syn_none/export.pt \
     --variant single-stream=runs/syn_single/export.pt --seeds default 1 --out results
 
-For every model (and the ``coarse`` / ``copy_source`` baselines) and every seed it runs ``test.py``
-(``default`` = the dataset's fixed pair list; an integer = a new test split generated with that
-seed) and collects ``metrics.json``. Writes ``<out>/table.md`` and ``<out>/table.json``.
+For every model (and the ``coarse`` / ``classical`` / ``copy_source`` baselines) and every seed it
+runs ``test.py`` (``default`` = the dataset's fixed pair list; an integer = a new test split
+generated with that seed) and collects ``metrics.json``. Writes ``<out>/table.md`` (the image
+metrics, then the pooled PSNR per region, see :mod:`hogan.metrics.regions`) and ``<out>/table.json``.
 ``--reuse`` keeps an existing ``metrics.json`` of the same method, checkpoint file and pair count
 instead of re-running it (to add rows to a table).
 """
@@ -17,6 +18,7 @@ import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 COLS = ("psnr", "ssim", "psnr_fg", "ssim_fg", "l1", "lpips", "fid")
+REGION_COLS = ("fg_visible", "hand_unseen", "object_unseen", "hole", "known_bg")
 
 
 def _matches(path: str, method: str, ckpt: str, num_pairs) -> bool:
@@ -40,8 +42,8 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="results")
     p.add_argument("--reuse", action="store_true", help="keep matching metrics.json files already in --out")
     args = p.parse_args(argv)
-    rows = [("HOGAN (attention)", "hogan", args.hogan), ("coarse (no learning)", "coarse", args.hogan),
-            ("copy_source", "copy_source", args.hogan)]
+    rows = [("HOGAN (attention)", "hogan", args.hogan), ("classical (no learning)", "classical", args.hogan),
+            ("coarse (no learning)", "coarse", args.hogan), ("copy_source", "copy_source", args.hogan)]
     for item in args.variant:
         name, path = item.split("=", 1)
         rows.append((f"HOGAN, {name}", "hogan", path))
@@ -60,6 +62,8 @@ def main(argv=None) -> int:
                 test_script.main(cmd)
             m = json.load(open(path))
             table.append({"model": label, "seed": seed, "protocol": m["protocol"], **m["metrics"],
+                          "regions": m.get("regions", {}), "period2_energy": m.get("period2_energy"),
+                          "period2_mse_error": m.get("period2_mse_error"),
                           "unavailable": m["unavailable"]})
     lines = ["| model | test pairs | " + " | ".join(COLS) + " |", "|---|---|" + "---|" * len(COLS)]
     for r in table:
@@ -67,6 +71,19 @@ def main(argv=None) -> int:
         for c in COLS:
             v = r.get(c)
             vals.append("n/a" if v is None else (f"{v:.2f}" if c.startswith("psnr") or c == "fid" else f"{v:.4f}"))
+        lines.append(f"| {r['model']} | {r['protocol']} | " + " | ".join(vals) + " |")
+    lines += ["", "Pooled PSNR (dB) by region (100 = exact copy); period-2 share of the spectral energy of the "
+              "generated image (x1e4) and period-2 part of the squared error (x1e6):", "",
+              "| model | test pairs | " + " | ".join(REGION_COLS) + " | period-2 share | period-2 MSE |",
+              "|---|---|" + "---|" * (len(REGION_COLS) + 2)]
+    for r in table:
+        vals = []
+        for c in REGION_COLS:
+            v = r["regions"].get(c, {}).get("psnr")
+            vals.append("n/a" if v is None else f"{v:.2f}")
+        for key, scale in (("period2_energy", 1e4), ("period2_mse_error", 1e6)):
+            p2 = r.get(key)
+            vals.append("n/a" if p2 is None else f"{scale * p2:.2f}")
         lines.append(f"| {r['model']} | {r['protocol']} | " + " | ".join(vals) + " |")
     os.makedirs(args.out, exist_ok=True)
     md = "\n".join(lines)

@@ -112,8 +112,8 @@ def run(checkpoint: str, out: str, text: Optional[str] = "HOGAN 2022", logo_path
         device: str = "cpu", color=None, method: str = "hogan") -> dict:
     """Run the editor; returns the written paths and the change inside/outside the object.
 
-    ``method="coarse"`` uses the no-learning baseline (the rasterizer's rendering over the
-    source background) instead of the generator.
+    ``method="coarse"`` / ``"classical"`` use a no-learning baseline (see
+    :data:`hogan.inference.METHODS`) instead of the generator.
     """
     from hogan.data import collate_pairs
     from hogan.data.synthetic import make_trajectory
@@ -175,7 +175,8 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--targets", type=int, default=3, help="number of target poses")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--method", default="hogan", choices=["hogan", "coarse"], help="generator or no-learning baseline")
+    p.add_argument("--method", default="hogan", choices=["hogan", "coarse", "classical"],
+                   help="generator or a no-learning baseline")
     args = p.parse_args(argv)
     text = args.text if args.text is not None or args.image is not None else "HOGAN 2022"
     res = run(args.checkpoint, args.out, text=text if args.image is None else None, logo_path=args.image, pos=args.pos,

@@ -64,6 +64,19 @@ def test_config_rejects_unknown_keys_and_lists_valid_ones():
         load_config(os.path.join(ROOT, "configs", f"{name}.yaml"))
 
 
+def test_data_config_geometry_options():
+    from hogan.training.config import DataConfig
+
+    official = DataConfig().pipeline_kwargs()
+    assert official == dict(atlas_size=128, bg_dilate=9, bg_known="union", hole_fill="push_pull", hand_fill="constant",
+                            inpaint_radius=5.0)
+    syn = load_config(os.path.join(ROOT, "configs", "synthetic.yaml")).data.pipeline_kwargs()
+    assert (syn["bg_dilate"], syn["bg_known"], syn["hole_fill"], syn["hand_fill"]) == (1, "source", "telea", "telea")
+    for key, value in (("bg_known", "both"), ("hole_fill", "lama"), ("hand_fill", "grey"), ("inpaint_radius", 0)):
+        with pytest.raises(ValueError, match=f"data.{key}"):
+            DataConfig(**{key: value})
+
+
 def test_resume_is_exact(cache, tmp_path):
     cfg_a = tiny(tmp_path / "a", "train.max_steps=4", "train.ckpt_every=100")
     a = Trainer(cfg_a, progress=False)
