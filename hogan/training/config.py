@@ -73,8 +73,9 @@ class DataConfig:
             raise ValueError(f"data.bg_dilate must be a positive odd number, got {self.bg_dilate}")
         if self.num_workers < 0 or self.repeats < 1:
             raise ValueError("data.num_workers must be >= 0 and data.repeats >= 1")
-        for name, allowed in (("bg_known", ("union", "source")), ("hole_fill", ("push_pull", "telea")),
-                              ("hand_fill", ("constant", "telea"))):
+        from hogan.pipeline import BG_KNOWN, HAND_FILLS, HOLE_FILLS
+
+        for name, allowed in (("bg_known", BG_KNOWN), ("hole_fill", HOLE_FILLS), ("hand_fill", HAND_FILLS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"data.{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if not (isinstance(self.inpaint_radius, (int, float)) and self.inpaint_radius > 0):
