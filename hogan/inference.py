@@ -94,7 +94,7 @@ class HOGANInference:
             fg = maps.mask_fg_tgt
             image = maps.coarse_tgt.clamp(-1, 1) * fg + inputs.src_image * (1 - fg)
         elif method == "classical":
-            image = self.pipeline.classical_image(inputs.src_image, maps)
+            image = self.pipeline.classical_image(inputs.src_image, maps, inputs)
         else:
             image = inputs.src_image.clone()
         return {"image": image, "inputs": inputs, "maps": maps, "output": output}

@@ -188,19 +188,27 @@ class GeometryPipeline:
         """``(B, 1, H, W)`` {0, 1}: background in the source, outside the seam band."""
         return 1.0 - self.dilate(maps.mask_fg_src)
 
-    def classical_image(self, src_image: torch.Tensor, maps: SurfaceMaps) -> torch.Tensor:
+    def classical_image(self, src_image: torch.Tensor, maps: SurfaceMaps, inputs=None) -> torch.Tensor:
         """The ``classical`` no-learning baseline of one batch, ``(B, 3, H, W)`` in [-1, 1].
 
         Target foreground: the coarse target rendered from :meth:`complete_hand_texture` (so it
         equals the plain coarse target wherever the bilinear lookup touches no unseen hand
         texel). Target background: the source where it is background in the source outside the
         seam band (:meth:`source_known`), elsewhere (the hole) TELEA from those known pixels only.
-        Independent of the pipeline's ``bg_known`` / ``hole_fill`` / ``hand_fill`` options.
+        Independent of the pipeline's ``bg_known`` / ``hole_fill`` / ``hand_fill`` options; pass
+        the :meth:`generator_inputs` of the same batch as ``inputs`` to reuse the completions they
+        already hold when those options make the same ones (the result is identical).
         """
-        coarse, _ = self.render_texture(maps, self.complete_hand_texture(maps))
-        fill = telea_fill(src_image, self.source_known(maps), self.inpaint_radius)
+        if inputs is not None and self.hand_fill == "telea":
+            coarse = inputs.tgt.coarse
+        else:
+            coarse = self.render_texture(maps, self.complete_hand_texture(maps))[0].clamp(-1, 1)
+        if inputs is not None and inputs.bg_fill is not None and self.bg_known == "source":
+            fill = inputs.bg_fill
+        else:
+            fill = telea_fill(src_image, self.source_known(maps), self.inpaint_radius)
         fg = maps.mask_fg_tgt
-        return coarse.clamp(-1, 1) * fg + fill * (1 - fg)
+        return coarse * fg + fill * (1 - fg)
 
     def generator_inputs(self, batch, maps: Optional[SurfaceMaps] = None, object_texture: Optional[torch.Tensor] = None,
                          aux_hole: bool = False):

@@ -71,6 +71,9 @@ def test_classical_equals_the_coarse_composite_outside_the_hole_and_the_unseen_t
     assert float(diff[same > 0].max()) == 0.0
     assert float(diff[hole > 0].max()) > 0                                 # the hole is filled, not the source
     assert float(out.min()) >= -1 and float(out.max()) <= 1
+    # reusing the generator inputs' completions (this config makes the same ones) changes nothing
+    inputs, _ = pipe.generator_inputs(batch, maps=maps)
+    assert torch.equal(pipe.classical_image(src, maps, inputs), out)
 
 
 def test_classical_fills_the_hole_from_known_pixels_only(setup):
