@@ -18,3 +18,7 @@ def synthetic_cache(tmp_path_factory):
         os.environ.pop("HOGAN_CACHE", None)
     else:
         os.environ["HOGAN_CACHE"] = old
+
+
+#: Devices every device-parametrised test runs on: the CPU, and CUDA when this machine has it.
+DEVICES = ["cpu"] + (["cuda"] if __import__("torch").cuda.is_available() else [])
