@@ -5,7 +5,8 @@ transl (B, 3)) -> HandOutput`` (vertices and the 21 native keypoints in metres, 
 pose), ``faces``, ``num_verts``, ``parents`` and ``side``. Pick one with :func:`load_hand_model`.
 
 ``HandOutput`` and ``ProceduralHand`` are imported on first use, and the MANO layer only when a
-MANO file is asked for, so ``import hogan.hand`` stays light.
+MANO file is asked for, so ``import hogan.hand`` stays light. The procedural hand's generator
+(:mod:`hogan.hand.procedural_build`) is imported only when its bundled asset must be regenerated.
 """
 from __future__ import annotations
 

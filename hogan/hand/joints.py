@@ -1,6 +1,6 @@
 """MANO joint names, kinematic tree, fingertip vertices and the native <-> SNAP keypoint orders.
 
-Two 21-point orders are in use (``docs/data_formats.md`` 1.4-1.5):
+Two 21-point orders are in use (the keypoint layouts of ``docs/data_formats.md``):
 
 * **native** (MANO, HO-3D ``handJoints3D``, :class:`hogan.hand.output.HandOutput`): the 16 MANO
   joints, whose finger order is index, middle, *pinky, ring*, thumb, then the five fingertips

@@ -1,8 +1,8 @@
 """Write the procedural hand asset: ``python -m hogan.hand.make_procedural_hand [--out PATH]``.
 
 The asset (``assets/hand/procedural_hand.npz`` by default) holds everything
-:func:`hogan.hand.procedural.generate_procedural_hand` returns; the file is byte-identical on
-every run with the same code, so it can be committed and checked.
+:func:`hogan.hand.procedural_build.generate_procedural_hand` returns; the file is byte-identical
+on every run with the same code, so it can be committed and checked.
 """
 from __future__ import annotations
 
@@ -10,7 +10,8 @@ import argparse
 import sys
 from typing import Optional, Sequence
 
-from hogan.hand.procedural import DEFAULT_ASSET_PATH, generate_procedural_hand, save_procedural_hand
+from hogan.hand.procedural import DEFAULT_ASSET_PATH
+from hogan.hand.procedural_build import generate_procedural_hand, save_procedural_hand
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

@@ -1,6 +1,6 @@
 """The MANO hand model: a chumpy-free reader for the official pickles and a pure-torch layer.
 
-Facts used here are collected in ``docs/data_formats.md`` section 1.
+The on-disk layout of the MANO pickles is described in ``docs/data_formats.md``.
 
 Reading (:func:`read_mano_pkl`). ``MANO_RIGHT.pkl`` / ``MANO_LEFT.pkl`` are Python-2 pickles
 (protocol 2) whose ``shapedirs`` is a chumpy object and whose ``J_regressor`` is a SciPy CSC
@@ -294,9 +294,9 @@ def _to_plain(value: Any, source: str, key: str) -> Union[np.ndarray, str]:
 def validate_mano_dict(data: Dict[str, Any], source: str = "MANO model") -> None:
     """Check the keys, shapes, dtypes and invariants of a MANO parameter dict.
 
-    Checks (``docs/data_formats.md`` 1.3): the ten numeric keys ``v_template (778, 3)``,
-    ``f (1538, 3)`` integer in ``[0, 777]``, ``shapedirs (778, 3, 10)``, ``posedirs
-    (778, 3, 135)``, ``J_regressor (16, 778)``, ``J (16, 3)``, ``weights (778, 16)``,
+    Checks (the official pickle layout, ``docs/data_formats.md``): the ten numeric keys
+    ``v_template (778, 3)``, ``f (1538, 3)`` integer in ``[0, 777]``, ``shapedirs (778, 3, 10)``,
+    ``posedirs (778, 3, 135)``, ``J_regressor (16, 778)``, ``J (16, 3)``, ``weights (778, 16)``,
     ``kintree_table (2, 16)`` integer with row 1 = ``0..15`` and every parent before its child,
     ``hands_components (45, 45)``, ``hands_mean (45,)``; float keys must be finite, the rows of
     ``weights`` and ``J_regressor`` must sum to one (within ``1e-3``). When present,

@@ -3,14 +3,16 @@
 ``load_object(name_or_path)`` is the one entry point: a registered procedural name
 (:func:`list_procedural_objects`) gives the procedural object, anything else is looked up as a
 YCB-Video model (``<root>/models/<name>/textured_simple.obj``, root from ``$HOGAN_YCB_ROOT``).
-See :mod:`hogan.objects.mesh` for the mesh, UV and texture conventions.
+See :mod:`hogan.objects.mesh` for the mesh, UV and texture conventions and
+:mod:`hogan.objects.decimate` for the seam-preserving decimation.
 """
 from __future__ import annotations
 
 import os
 from typing import Optional, Union
 
-from hogan.objects.mesh import ObjectMesh, closest_points_on_faces, merge_vertices
+from hogan.objects.decimate import closest_points_on_faces, decimate_mesh
+from hogan.objects.mesh import ObjectMesh, merge_vertices
 from hogan.objects.procedural import (
     DEFAULT_TEXTURE_SIZE, PROCEDURAL_OBJECTS, ProceduralSpec, generate_procedural_object,
     list_procedural_objects, load_procedural_object, register_procedural,
@@ -21,7 +23,7 @@ from hogan.objects.ycb import (
 )
 
 __all__ = [
-    "ObjectMesh", "merge_vertices", "closest_points_on_faces",
+    "ObjectMesh", "merge_vertices", "closest_points_on_faces", "decimate_mesh",
     "PROCEDURAL_OBJECTS", "ProceduralSpec", "register_procedural", "list_procedural_objects",
     "generate_procedural_object", "load_procedural_object",
     "DEXYCB_YCB_CLASSES", "DEXYCB_OBJECTS", "HO3D_OBJECTS", "HOGAN_HO3D_OBJECTS", "YCB_ROOT_ENV",

@@ -17,17 +17,24 @@ from pathlib import Path
 from typing import Dict, List, Optional, Sequence
 
 import numpy as np
-from PIL import Image
 
 from hogan.objects.procedural import (
     DEFAULT_ASSET_DIR, _read_cached, asset_paths, asset_payload, generate_procedural_object,
     list_procedural_objects,
 )
+from hogan.utils.image import encode_png
 from hogan.utils.io import atomic_write_bytes
 
 
 def npz_bytes(arrays: Dict[str, np.ndarray]) -> bytes:
-    """A compressed ``.npz`` (readable by ``np.load``) with fixed timestamps, so equal arrays give equal bytes."""
+    """A compressed ``.npz`` (readable by ``np.load``) with fixed timestamps, so equal arrays give equal bytes.
+
+    Args:
+        arrays: name -> numpy array of any non-object dtype and shape (a 0-d str array for JSON).
+
+    Returns:
+        The ``.npz`` file content; members are ``<name>.npy`` in sorted name order.
+    """
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
         for key in sorted(arrays):
@@ -39,13 +46,6 @@ def npz_bytes(arrays: Dict[str, np.ndarray]) -> bytes:
     return buf.getvalue()
 
 
-def png_bytes(image_u8: np.ndarray) -> bytes:
-    """PNG encoding of an ``(H, W, 3)`` uint8 image (no metadata chunks)."""
-    buf = io.BytesIO()
-    Image.fromarray(image_u8).save(buf, format="PNG", optimize=True)
-    return buf.getvalue()
-
-
 def write_assets(out: Path, names: Optional[Sequence[str]] = None) -> List[Path]:
     """Generate and write the assets of ``names`` (default: all) into ``out``; returns the paths written."""
     written: List[Path] = []
@@ -53,7 +53,7 @@ def write_assets(out: Path, names: Optional[Sequence[str]] = None) -> List[Path]
         mesh = generate_procedural_object(name)
         arrays, tex = asset_payload(mesh)
         npz_path, png_path = asset_paths(name, out)
-        atomic_write_bytes(str(png_path), png_bytes(tex))
+        atomic_write_bytes(str(png_path), encode_png(tex, optimize=True))
         atomic_write_bytes(str(npz_path), npz_bytes(arrays))
         for p in (npz_path, png_path):
             os.chmod(p, 0o644)  # the atomic writer's temp files are private (0600)
@@ -67,6 +67,7 @@ def stale_assets(out: Path, names: Optional[Sequence[str]] = None) -> List[str]:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Command line (``--out``, ``--names``, ``--check``); returns 0, or 1 when ``--check`` finds stale assets."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=DEFAULT_ASSET_DIR, help="output folder (default: %(default)s)")
     parser.add_argument("--names", nargs="*", default=None, choices=list_procedural_objects(),

@@ -165,14 +165,14 @@ def load_procedural_object(name: str, max_faces: Optional[int] = None,
 
 # ---------------------------------------------------------------------------- asset cache
 def procedural_source_hash() -> str:
-    """sha256 over the generator sources (this module, textures.py, mesh.py) and the format version.
+    """sha256 over the generator sources (this module, textures.py, mesh.py, decimate.py) and the format version.
 
     A cached asset is used only if it stores this hash, so editing the generators invalidates
     every cached asset (they are then generated in memory until ``make_assets`` is rerun).
     """
     h = hashlib.sha256(f"hogan-procedural-objects-v{ASSET_FORMAT_VERSION}".encode())
     here = Path(__file__).resolve().parent
-    for fname in ("procedural.py", "textures.py", "mesh.py"):
+    for fname in ("procedural.py", "textures.py", "mesh.py", "decimate.py"):
         h.update(fname.encode())
         h.update((here / fname).read_bytes())
     return h.hexdigest()

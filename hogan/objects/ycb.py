@@ -1,6 +1,6 @@
 """YCB-Video object models: loading ``models/<name>/textured_simple.obj`` + ``texture_map.png``.
 
-Layout (see ``shared/docs/data_formats.md`` section 4)::
+Layout (the YCB models part of ``docs/data_formats.md``)::
 
     <YCB_ROOT>/models/<NNN_name>/textured_simple.obj        v, vn (same count as v), vt, f v/vt/vn
     <YCB_ROOT>/models/<NNN_name>/textured_simple.obj.mtl    map_Kd texture_map.png

@@ -23,8 +23,11 @@ __all__ = ["vertex_normals", "Light", "render_textured"]
 def vertex_normals(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     """Area-weighted unit vertex normals ``(B, V, 3)`` of meshes ``(B, V, 3)`` with faces ``(F, 3)``.
 
-    Normals follow the winding (counter-clockwise seen from outside gives outward normals).
-    Non-finite vertices (unused parts of an atlas mesh) give zero normals.
+    Each vertex gets the normalised sum of ``cross(b - a, c - a)`` (twice the area times the unit
+    normal) over the faces using it. Normals follow the winding (counter-clockwise seen from
+    outside gives outward normals). Vertices no face uses get zero normals; NaN coordinates (the
+    unused parts of an atlas mesh) are read as 0, so they never turn a normal into NaN. The
+    result has the dtype and device of ``verts``.
     """
     check_tensor(verts, "verts", (None, None, 3), "float")
     v = torch.nan_to_num(verts, nan=0.0)
@@ -62,7 +65,9 @@ def render_textured(
     """Render textured, shaded hand + object images.
 
     Args:
-        atlas: a :class:`hogan.render.surface.SurfaceAtlas` (faces and per-corner atlas UVs).
+        atlas: a :class:`hogan.render.surface.SurfaceAtlas`; used are ``faces (Ftot, 3)``,
+            ``face_corner_uv (Ftot, 3, 2)`` (atlas pixel coordinates, sampled bilinearly with
+            border padding), ``size`` ``S`` and ``width`` ``2S + G``.
         verts: ``(B, Vtot, 3)`` camera-space vertices of the combined mesh (OpenCV, metres).
         K: ``(B, 3, 3)`` intrinsics.
         atlas_image: ``(B, 3, S, 2S + G)`` float in ``[0, 1]``: texture of every chart.

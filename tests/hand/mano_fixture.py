@@ -1,9 +1,10 @@
 """Synthetic MANO files for tests (the real model is not redistributable).
 
 ``write_fake_mano_pkl`` writes a pickle with the 13 keys, shapes and dtypes of the official
-``MANO_RIGHT.pkl`` / ``MANO_LEFT.pkl`` (``docs/data_formats.md`` 1.3, 1.9). By default it also
-reproduces the official file's encoding: protocol 2, ``shapedirs`` as a chumpy ``Select`` over a
-``Ch``, ``J_regressor`` as a ``scipy.sparse.csc.csc_matrix`` and the numpy 1.x global names.
+``MANO_RIGHT.pkl`` / ``MANO_LEFT.pkl`` (their layout: ``docs/data_formats.md``). By default it
+also reproduces the official file's encoding: protocol 2, ``shapedirs`` as a chumpy ``Select``
+over a ``Ch``, ``J_regressor`` as a ``scipy.sparse.csc.csc_matrix`` and the numpy 1.x global
+names.
 The pickle references the real global names (``chumpy.ch.Ch`` ...) although neither chumpy nor
 the stand-in module is needed to read it back: the stand-ins are pickled under a private
 module name, and the GLOBAL opcodes (plain text lines in protocol 2) are then renamed.

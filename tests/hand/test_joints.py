@@ -5,9 +5,8 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import DEVICES
 from hogan.hand import joints as J
-
-DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
 
 
 def test_tables_are_consistent():

@@ -12,11 +12,11 @@ import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from mano_fixture import fake_mano_arrays, write_fake_mano_pkl, write_pickle_with_globals  # noqa: E402
+from conftest import DEVICES  # noqa: E402
 
 from hogan.hand.mano import MANOLayer, find_mano_file, load_mano, read_mano_pkl  # noqa: E402
 from hogan.hand.output import HandOutput  # noqa: E402
 
-DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
 TOL = {torch.float32: 1e-6, torch.float64: 1e-12}
 
 

@@ -2,6 +2,9 @@
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 import warnings
 
 import numpy as np
@@ -11,7 +14,9 @@ import trimesh
 
 from hogan.hand import procedural as P
 from hogan.hand.output import HandOutput
-from hogan.hand.procedural import ProceduralHand, generate_procedural_hand, save_procedural_hand
+from hogan.hand import procedural_build as B
+from hogan.hand.procedural import ProceduralHand
+from hogan.hand.procedural_build import generate_procedural_hand, save_procedural_hand
 from hogan.render import rasterize
 
 MANO_PARENTS = (-1, 0, 1, 2, 0, 4, 5, 0, 7, 8, 0, 10, 11, 0, 13, 14)
@@ -484,7 +489,7 @@ def test_generation_is_deterministic_and_the_asset_is_current(data, tmp_path):
     assert set(loaded) == set(data)
     for key in data:
         assert loaded[key].dtype == data[key].dtype and np.array_equal(loaded[key], data[key]), key
-    assert str(loaded["settings_hash"]) == P.settings_hash(P.ProceduralHandSettings())
+    assert str(loaded["settings_hash"]) == B.settings_hash(B.ProceduralHandSettings())
 
 
 def test_missing_or_mismatched_asset_regenerates_with_one_warning(data, tmp_path, monkeypatch):
@@ -494,7 +499,7 @@ def test_missing_or_mismatched_asset_regenerates_with_one_warning(data, tmp_path
         calls.append(1)
         return data
 
-    monkeypatch.setattr(P, "generate_procedural_hand", fake_generate)
+    monkeypatch.setattr(B, "generate_procedural_hand", fake_generate)
     monkeypatch.setattr(P, "DEFAULT_ASSET_PATH", tmp_path / "hand.npz")
     monkeypatch.setattr(P, "_WARNED", {})
     with pytest.warns(UserWarning, match="missing"):
@@ -525,18 +530,33 @@ def test_explicit_asset_path_is_strict(data, tmp_path):
     with pytest.raises(ValueError, match="weights"):
         save_procedural_hand(broken, tmp_path / "w.npz")
     old = dict(data, format_version=np.array(0, dtype=np.int64))
-    (tmp_path / "old.npz").write_bytes(P._npz_bytes(old))
+    (tmp_path / "old.npz").write_bytes(B._npz_bytes(old))
     with pytest.raises(ValueError, match="format version"):
         P.load_procedural_hand_data(tmp_path / "old.npz")
 
 
 def test_settings_change_the_hash_and_the_mesh():
-    base = P.ProceduralHandSettings()
-    other = P.ProceduralHandSettings(ring_half=5)
-    assert P.settings_hash(base) != P.settings_hash(other)
-    assert P.settings_hash(base) == P.settings_hash(P.ProceduralHandSettings())
+    base = B.ProceduralHandSettings()
+    other = B.ProceduralHandSettings(ring_half=5)
+    assert B.settings_hash(base) != B.settings_hash(other)
+    assert B.settings_hash(base) == B.settings_hash(B.ProceduralHandSettings())
     with pytest.raises(ValueError, match="thumb_hole_rings"):
-        generate_procedural_hand(P.ProceduralHandSettings(thumb_hole_rings=(1, 3)))
+        generate_procedural_hand(B.ProceduralHandSettings(thumb_hole_rings=(1, 3)))
+
+
+def test_pinned_default_hash_is_the_generators():
+    # The loader checks the bundled asset against this pinned value without importing the generator.
+    assert P.DEFAULT_SETTINGS_HASH == B.settings_hash(B.ProceduralHandSettings())
+    assert len(P.DEFAULT_SETTINGS_HASH) == 64 and int(P.DEFAULT_SETTINGS_HASH, 16) >= 0
+
+
+def test_loading_the_bundled_hand_does_not_import_the_generator():
+    code = ("import sys; from hogan.hand.procedural import ProceduralHand; ProceduralHand(); "
+            "print('hogan.hand.procedural_build' in sys.modules)")
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    out = subprocess.run([sys.executable, "-W", "error", "-c", code], capture_output=True, text=True, env=env)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
 
 
 def test_module_attributes(hand, data):

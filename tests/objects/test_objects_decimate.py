@@ -1,10 +1,14 @@
-"""ObjectMesh.decimate: face budget, surface kept, seams kept, UVs still valid."""
+"""hogan.objects.decimate and ObjectMesh.decimate: face budget, surface kept, seams kept, UVs
+still valid; the closest-point query, seam detection and plane quadrics it is built on."""
+import itertools
+
 import numpy as np
 import pytest
 import torch
 import trimesh
 
 from hogan.objects import ObjectMesh, generate_procedural_object
+from hogan.objects.decimate import _plane_quadrics, _uv_charts_and_seams, closest_points_on_faces, decimate_mesh
 from hogan.render import interpolate_face_attrs, rasterize
 
 
@@ -112,3 +116,110 @@ def test_decimate_box_keeps_every_face_chart():
     # 8 fixed chart corners and 12 seam edges need at least 12 triangles.
     with pytest.raises(RuntimeError, match="larger budget"):
         m.decimate(8)
+
+
+def test_decimate_mesh_is_what_the_method_runs_and_checks_arguments():
+    m = generate_procedural_object("banana")
+    d = m.decimate(600)
+    arrays = (m.verts.numpy(), m.faces.numpy(), m.uvs.numpy(), m.face_uvs.numpy())
+    v, f, uv, fuv = decimate_mesh(*arrays, 600, name="banana")
+    assert (v.dtype, f.dtype, uv.dtype, fuv.dtype) == (np.float64, np.int64, np.float64, np.int64)
+    assert np.array_equal(v.astype(np.float32), d.verts.numpy()) and np.array_equal(f, d.faces.numpy())
+    assert np.array_equal(uv.astype(np.float32), d.uvs.numpy()) and np.array_equal(fuv, d.face_uvs.numpy())
+    same = decimate_mesh(*arrays, m.num_faces)  # within budget: the inputs, as float64 / int64
+    assert all(np.array_equal(a, b) for a, b in zip(same, arrays)) and same[0].dtype == np.float64
+    verts, faces, uvs, face_uvs = arrays
+    with pytest.raises(ValueError, match="max_faces"):
+        decimate_mesh(*arrays, 3)
+    with pytest.raises(ValueError, match="max_faces"):
+        decimate_mesh(*arrays, True)
+    with pytest.raises(ValueError, match=r"verts must be a non-empty \(V, 3\)"):
+        decimate_mesh(verts[:, :2], faces, uvs, face_uvs, 100)
+    with pytest.raises(ValueError, match=r"uvs must be a non-empty \(T, 2\)"):
+        decimate_mesh(verts, faces, uvs[:, :1], face_uvs, 100)
+    with pytest.raises(ValueError, match="face_uvs must have the shape of faces"):
+        decimate_mesh(verts, faces, uvs, face_uvs[:-1], 100)
+    with pytest.raises(ValueError, match=r"faces must lie in \[0, "):
+        decimate_mesh(verts, np.where(faces == 0, len(verts), faces), uvs, face_uvs, 100)
+    with pytest.raises(ValueError, match="non-finite"):
+        decimate_mesh(np.where(np.arange(len(verts))[:, None] == 5, np.nan, verts), faces, uvs, face_uvs, 100)
+    box = generate_procedural_object("cracker_box")
+    with pytest.raises(RuntimeError, match="of 'box' stopped at"):
+        decimate_mesh(box.verts.numpy(), box.faces.numpy(), box.uvs.numpy(), box.face_uvs.numpy(), 8, name="box")
+
+
+def _unit_cube():
+    """Vertices ``4x + 2y + z`` of the unit cube; each side two triangles ``(q0, q1, q2), (q0, q2, q3)``."""
+    verts = np.array(list(itertools.product((0.0, 1.0), repeat=3)))
+    faces = []
+    for axis in range(3):
+        b, c = [k for k in range(3) if k != axis]
+        for side in (0, 1):
+            quad = []
+            for pb, pc in ((0, 0), (1, 0), (1, 1), (0, 1)):
+                coord = [0, 0, 0]
+                coord[axis], coord[b], coord[c] = side, pb, pc
+                quad.append(4 * coord[0] + 2 * coord[1] + coord[2])
+            faces += [(quad[0], quad[1], quad[2]), (quad[0], quad[2], quad[3])]
+    return verts, np.array(faces)
+
+
+def test_seams_and_charts_of_a_cube():
+    verts, faces = _unit_cube()
+    cube_edges = {(i, j) for i in range(8) for j in range(i + 1, 8) if bin(i ^ j).count("1") == 1}
+    # Every side has its own UV square (a box unwrap): the 12 cube edges are seams, the side
+    # diagonals are not, and each side is one chart.
+    corner = np.array([[0.0, 0.0], [0.3, 0.0], [0.3, 0.3], [0.0, 0.3]])
+    offsets = np.array([[0.33 * (k % 3), 0.5 * (k // 3)] for k in range(6)])
+    corner_uv = np.empty((12, 3, 2))
+    for k in range(6):
+        corner_uv[2 * k] = offsets[k] + corner[[0, 1, 2]]
+        corner_uv[2 * k + 1] = offsets[k] + corner[[0, 2, 3]]
+    chart, seams = _uv_charts_and_seams(faces, corner_uv, len(verts))
+    assert {tuple(e) for e in seams.tolist()} == cube_edges and len(seams) == 12
+    assert len(set(chart.tolist())) == 6 and (chart[0::2] == chart[1::2]).all()
+    # One UV per vertex (continuous everywhere): no seam on the closed cube, a single chart ...
+    per_vertex = verts[:, :2] * 0.5 + verts[:, 2:] * 0.25
+    chart, seams = _uv_charts_and_seams(faces, per_vertex[faces], len(verts))
+    assert len(seams) == 0 and (chart == 0).all()
+    # ... and without the last side its four border edges become seams (open boundary).
+    chart, seams = _uv_charts_and_seams(faces[:10], per_vertex[faces[:10]], len(verts))
+    last_side = {tuple(sorted(e)) for e in ((faces[10][0], faces[10][1]), (faces[10][1], faces[10][2]),
+                                             (faces[11][1], faces[11][2]), (faces[11][2], faces[11][0]))}
+    assert {tuple(e) for e in seams.tolist()} == last_side
+
+
+def test_plane_quadric_is_weighted_squared_distance():
+    rng = np.random.default_rng(3)
+    normal = rng.normal(size=3)
+    normal /= np.linalg.norm(normal)
+    point, weight = rng.normal(size=3), 2.5
+    q = _plane_quadrics(normal[None], point[None], np.array([weight]))[0]
+    assert q.shape == (4, 4) and np.allclose(q, q.T)
+    for p in rng.normal(size=(20, 3)):
+        h = np.append(p, 1.0)
+        assert h @ q @ h == pytest.approx(weight * float((p - point) @ normal) ** 2, rel=1e-12, abs=1e-14)
+
+
+def test_closest_points_against_dense_sampling():
+    rng = np.random.default_rng(0)
+    tri = np.array([[0.0, 0, 0], [1, 0, 0], [0.2, 0.8, 0]])
+    pts = rng.normal(scale=1.0, size=(300, 3))
+    closest, bary = closest_points_on_faces(pts, *(np.repeat(tri[k][None], len(pts), 0) for k in range(3)))
+    assert (bary >= 0).all() and np.allclose(bary.sum(1), 1.0)
+    np.testing.assert_allclose(closest, bary @ tri, atol=1e-12)
+    # Independent expectation: the minimum over a dense barycentric sample of the triangle.
+    n = 200
+    ab = np.array([(i / n, j / n) for i, j in itertools.product(range(n + 1), repeat=2) if i + j <= n])
+    dense = (1 - ab.sum(1))[:, None] * tri[0] + ab[:, :1] * tri[1] + ab[:, 1:] * tri[2]
+    dmin = np.sqrt(((pts[:, None] - dense[None]) ** 2).sum(-1)).min(1)
+    dgot = np.linalg.norm(closest - pts, axis=1)
+    assert (dgot <= dmin + 1e-12).all()
+    assert (dmin - dgot).max() < 0.01  # the sample spacing bounds how much closer the exact point can be
+
+
+def test_closest_points_degenerate_triangle():
+    a, b, c = np.zeros((1, 3)), np.array([[1.0, 0, 0]]), np.array([[2.0, 0, 0]])
+    closest, bary = closest_points_on_faces(np.array([[1.5, 1.0, 0.0]]), a, b, c)
+    np.testing.assert_allclose(closest, [[1.5, 0.0, 0.0]], atol=1e-12)
+    assert (bary >= 0).all()

@@ -1,12 +1,11 @@
-"""ObjectMesh validation, accessors and the geometric helpers of hogan.objects.mesh."""
-import itertools
+"""ObjectMesh validation, accessors and vertex merging (hogan.objects.mesh)."""
 import math
 
 import numpy as np
 import pytest
 import torch
 
-from hogan.objects import ObjectMesh, closest_points_on_faces, merge_vertices
+from hogan.objects import ObjectMesh, merge_vertices
 
 
 def _tetra(**overrides):
@@ -86,27 +85,3 @@ def test_merge_vertices_hand_case():
     assert len(verts) == 4  # 3 and 4 merge into 1 and 2; vertex 5 is unused and dropped
     np.testing.assert_array_equal(verts, pos[[0, 1, 2, 6]])
     np.testing.assert_array_equal(new_faces, [[0, 1, 2], [1, 2, 3]])
-
-
-def test_closest_points_against_dense_sampling():
-    rng = np.random.default_rng(0)
-    tri = np.array([[0.0, 0, 0], [1, 0, 0], [0.2, 0.8, 0]])
-    pts = rng.normal(scale=1.0, size=(300, 3))
-    closest, bary = closest_points_on_faces(pts, *(np.repeat(tri[k][None], len(pts), 0) for k in range(3)))
-    assert (bary >= 0).all() and np.allclose(bary.sum(1), 1.0)
-    np.testing.assert_allclose(closest, bary @ tri, atol=1e-12)
-    # Independent expectation: the minimum over a dense barycentric sample of the triangle.
-    n = 200
-    ab = np.array([(i / n, j / n) for i, j in itertools.product(range(n + 1), repeat=2) if i + j <= n])
-    dense = (1 - ab.sum(1))[:, None] * tri[0] + ab[:, :1] * tri[1] + ab[:, 1:] * tri[2]
-    dmin = np.sqrt(((pts[:, None] - dense[None]) ** 2).sum(-1)).min(1)
-    dgot = np.linalg.norm(closest - pts, axis=1)
-    assert (dgot <= dmin + 1e-12).all()
-    assert (dmin - dgot).max() < 0.01  # the sample spacing bounds how much closer the exact point can be
-
-
-def test_closest_points_degenerate_triangle():
-    a, b, c = np.zeros((1, 3)), np.array([[1.0, 0, 0]]), np.array([[2.0, 0, 0]])
-    closest, bary = closest_points_on_faces(np.array([[1.5, 1.0, 0.0]]), a, b, c)
-    np.testing.assert_allclose(closest, [[1.5, 0.0, 0.0]], atol=1e-12)
-    assert (bary >= 0).all()
