@@ -8,23 +8,28 @@ from __future__ import annotations
 
 import torch
 
+from hogan.utils.precision import widen
+
 __all__ = ["lsgan_real_term", "lsgan_fake_term", "d_loss_lsgan", "g_loss_lsgan"]
 
 
-def _wide(x: torch.Tensor) -> torch.Tensor:
+def _logits(x: torch.Tensor) -> torch.Tensor:
+    """``x`` in at least float32 (:func:`~hogan.utils.precision.widen`); ``TypeError`` unless it is a
+    floating-point tensor."""
     if not isinstance(x, torch.Tensor) or not x.is_floating_point():
-        raise TypeError(f"logits must be a floating-point tensor, got {type(x).__name__}")
-    return x.float() if x.dtype in (torch.float16, torch.bfloat16) else x
+        raise TypeError(f"logits must be a floating-point tensor, got {type(x).__name__}"
+                        + (f" of dtype {x.dtype}" if isinstance(x, torch.Tensor) else ""))
+    return widen(x)
 
 
 def lsgan_real_term(real_logits: torch.Tensor) -> torch.Tensor:
     """``mean((1 - D(real))^2)``: zero when every real logit is +1."""
-    return (1 - _wide(real_logits)).pow(2).mean()
+    return (1 - _logits(real_logits)).pow(2).mean()
 
 
 def lsgan_fake_term(fake_logits: torch.Tensor) -> torch.Tensor:
     """``mean((1 + D(fake))^2)``: zero when every fake logit is -1."""
-    return (1 + _wide(fake_logits)).pow(2).mean()
+    return (1 + _logits(fake_logits)).pow(2).mean()
 
 
 def d_loss_lsgan(real_logits: torch.Tensor, fake_logits: torch.Tensor) -> torch.Tensor:

@@ -1,4 +1,5 @@
-"""Supervision of the fusion masks: BCE against the rendered masks and TV smoothness (reference §5.2).
+"""Supervision of the fusion masks: BCE against the rendered masks and TV smoothness (the two mask
+terms of the official training objective).
 
 ``M_h`` (visible hand) only matters inside the foreground (Eq. 7 multiplies it by ``M_f``), so its
 BCE is averaged over the rendered foreground only; ``M_f`` is supervised everywhere.
@@ -10,14 +11,11 @@ from typing import Optional
 import torch
 
 from hogan.utils.checks import check_tensor
+from hogan.utils.precision import widen
 
 __all__ = ["binary_cross_entropy", "mask_bce_loss", "tv_loss"]
 
 _EPS = 1e-6
-
-
-def _wide(x: torch.Tensor) -> torch.Tensor:
-    return x.float() if x.dtype in (torch.float16, torch.bfloat16) else x
 
 
 def binary_cross_entropy(pred: torch.Tensor, target: torch.Tensor,
@@ -32,12 +30,12 @@ def binary_cross_entropy(pred: torch.Tensor, target: torch.Tensor,
     Written out (not ``F.binary_cross_entropy``) because that op refuses to run under autocast;
     computed in at least float32.
     """
-    p = _wide(pred).clamp(_EPS, 1 - _EPS)
-    t = _wide(target).to(p.dtype)
+    p = widen(pred).clamp(_EPS, 1 - _EPS)
+    t = widen(target).to(p.dtype)
     loss = -(t * torch.log(p) + (1 - t) * torch.log1p(-p))
     if weight is None:
         return loss.mean()
-    w = _wide(weight).to(p.dtype).expand_as(loss)
+    w = widen(weight).to(p.dtype).expand_as(loss)
     return (loss * w).sum() / w.sum().clamp_min(_EPS)
 
 
@@ -54,5 +52,5 @@ def mask_bce_loss(M_h: torch.Tensor, M_f: torch.Tensor, mask_hand: torch.Tensor,
 def tv_loss(mask: torch.Tensor) -> torch.Tensor:
     """Anisotropic total variation ``mean|d/dx| + mean|d/dy|`` of a ``(B, C, H, W)`` map."""
     check_tensor(mask, "mask", (None, None, None, None), "float")
-    m = _wide(mask)
+    m = widen(mask)
     return (m[..., :, 1:] - m[..., :, :-1]).abs().mean() + (m[..., 1:, :] - m[..., :-1, :]).abs().mean()

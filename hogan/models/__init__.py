@@ -12,7 +12,7 @@ from hogan.models.blocks import UNet, count_parameters, init_weights
 from hogan.models.config import (
     DISCRIMINATOR_PRESETS,
     GENERATOR_PRESETS,
-    SAMPLER_KINDS,
+    UPSAMPLE_KINDS,
     BackgroundStreamConfig,
     DiscriminatorConfig,
     FusionConfig,
@@ -21,10 +21,10 @@ from hogan.models.config import (
     ObjectStreamConfig,
     SamplerConfig,
     UNetConfig,
+    UNetWidths,
 )
 from hogan.models.discriminator import PatchDiscriminator
 from hogan.models.generator import (
-    GENERATORS,
     FusionHeads,
     Generator,
     GeneratorOutput,
@@ -32,11 +32,11 @@ from hogan.models.generator import (
     build_generator,
     coarse_composite,
     fuse,
-    register_generator,
 )
 from hogan.models.fill import push_pull_fill
 from hogan.models.inputs import GeneratorInputs, PoseMaps, make_dummy_inputs, pose_condition, pose_condition_channels
 from hogan.models.sampler import (
+    SAMPLER_KINDS,
     SAMPLERS,
     AttentionSampler,
     BilinearSampler,
@@ -50,14 +50,14 @@ from hogan.models.streams import BackgroundStream, HandStream, HandStreamOutput,
 
 __all__ = [
     "UNet", "count_parameters", "init_weights",
-    "DISCRIMINATOR_PRESETS", "GENERATOR_PRESETS", "SAMPLER_KINDS", "BackgroundStreamConfig",
+    "DISCRIMINATOR_PRESETS", "GENERATOR_PRESETS", "UPSAMPLE_KINDS", "BackgroundStreamConfig",
     "DiscriminatorConfig", "FusionConfig", "GeneratorConfig", "HandStreamConfig", "ObjectStreamConfig",
-    "SamplerConfig", "UNetConfig",
+    "SamplerConfig", "UNetConfig", "UNetWidths",
     "PatchDiscriminator",
-    "GENERATORS", "FusionHeads", "Generator", "GeneratorOutput", "SingleStreamGenerator", "build_generator",
-    "coarse_composite", "fuse", "register_generator",
+    "FusionHeads", "Generator", "GeneratorOutput", "SingleStreamGenerator", "build_generator",
+    "coarse_composite", "fuse",
     "GeneratorInputs", "PoseMaps", "make_dummy_inputs", "pose_condition", "pose_condition_channels",
-    "SAMPLERS", "AttentionSampler", "BilinearSampler", "FeatureSampler", "NoSampler", "build_sampler",
+    "SAMPLER_KINDS", "SAMPLERS", "AttentionSampler", "BilinearSampler", "FeatureSampler", "NoSampler", "build_sampler",
     "register_sampler",
     "SPADE", "AdaptiveNorm",
     "BackgroundStream", "HandStream", "HandStreamOutput", "ObjectStream",

@@ -1,4 +1,9 @@
-"""Convolutional building blocks shared by the streams (reference §4.1) and the weight init."""
+"""Convolutional building blocks shared by the streams (downsampling, residual and upsampling
+blocks, and the :class:`UNet` built from them) and the weight init.
+
+The blocks are internal to the generator and do not check their inputs: ``GeneratorInputs`` (shapes,
+dtypes; values in debug mode) and ``Generator.forward`` (what depends on the config) did.
+"""
 from __future__ import annotations
 
 from typing import List, Optional, Sequence, Tuple
@@ -6,7 +11,7 @@ from typing import List, Optional, Sequence, Tuple
 import torch
 import torch.nn as nn
 
-from hogan.models.config import UNetConfig
+from hogan.models.config import UPSAMPLE_KINDS, UNetConfig
 from hogan.models.spade import AdaptiveNorm, InstanceNorm2d
 
 __all__ = ["init_weights", "count_parameters", "ResidualBlock", "DownBlock", "UpBlock", "UNet"]
@@ -78,7 +83,7 @@ class UpBlock(nn.Module):
             conv = [nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False),
                     nn.Conv2d(in_channels, out_channels, 3, padding=1, bias=False)]
         else:
-            raise ValueError(f"upsample must be 'transpose' or 'resize', got {upsample!r}")
+            raise ValueError(f"upsample must be one of {UPSAMPLE_KINDS}, got {upsample!r}")
         self.up = nn.Sequential(*conv, InstanceNorm2d(out_channels, affine=True), nn.ReLU())
         self.skip_channels = skip_channels
         if skip_channels:
@@ -94,14 +99,15 @@ class UpBlock(nn.Module):
 
 
 class UNet(nn.Module):
-    """Encoder (stem + ``n_down`` downsamplings) / residual bottleneck / decoder, per :class:`UNetConfig`.
+    """Encoder (stem + ``n_down`` downsamplings) / residual bottleneck / decoder, per :class:`UNetConfig`
+    (``n_down``, ``n_res`` and the widths are ``config.widths``'s).
 
     The encoder is exposed stage by stage so that the hand stream can run two of them in lock-step
     and edit the target's features between stages: stage ``i < n_down`` is the ``i``-th
     downsampling (output at level ``i + 1``), stage ``n_down + j`` the ``j``-th residual block.
 
     Forward:
-        x: ``(B, in_channels, H, W)`` float, H and W multiples of ``2**n_down``;
+        x: ``(B, in_channels, H, W)`` float, H and W multiples of ``2**n_down`` (not checked);
         cond: ``(B, cond_channels, H', W')`` or None when ``cond_channels == 0``.
         Returns ``(image, features)``: ``(B, out_channels, H, W)`` in [-1, 1] (tanh) and the last
         decoder features ``(B, base_channels, H, W)``.
@@ -110,19 +116,20 @@ class UNet(nn.Module):
     def __init__(self, config: UNetConfig):
         super().__init__()
         self.config = c = config
+        w = c.widths
         cc, hid = c.cond_channels, c.spade_hidden
-        k = c.edge_kernel
-        self.stem = nn.Sequential(nn.Conv2d(c.in_channels, c.base_channels, k, padding=k // 2, bias=False),
-                                  InstanceNorm2d(c.base_channels, affine=True), nn.ReLU())
+        k = w.edge_kernel
+        self.stem = nn.Sequential(nn.Conv2d(c.in_channels, w.base_channels, k, padding=k // 2, bias=False),
+                                  InstanceNorm2d(w.base_channels, affine=True), nn.ReLU())
         self.downs = nn.ModuleList(
-            DownBlock(c.channels(l), c.channels(l + 1), cc, hid) for l in range(c.n_down))
-        width = c.channels(c.n_down)
+            DownBlock(w.channels(l), w.channels(l + 1), cc, hid) for l in range(w.n_down))
+        width = w.channels(w.n_down)
         self.res = nn.ModuleList(
-            ResidualBlock(width, cc if j < c.n_spade_res else 0, hid) for j in range(c.n_res))
+            ResidualBlock(width, cc if j < c.n_spade_res else 0, hid) for j in range(w.n_res))
         self.ups = nn.ModuleList(
-            UpBlock(c.channels(l + 1), c.channels(l), c.channels(l) if c.skips else 0, c.upsample)
-            for l in reversed(range(c.n_down)))
-        self.head = nn.Sequential(nn.Conv2d(c.base_channels, c.out_channels, k, padding=k // 2), nn.Tanh())
+            UpBlock(w.channels(l + 1), w.channels(l), w.channels(l) if c.skips else 0, w.upsample)
+            for l in reversed(range(w.n_down)))
+        self.head = nn.Sequential(nn.Conv2d(w.base_channels, c.out_channels, k, padding=k // 2), nn.Tanh())
         init_weights(self)
         if c.residual:
             # Identity at initialisation: the network starts from its base image and learns the change.
@@ -130,33 +137,22 @@ class UNet(nn.Module):
 
     @property
     def num_stages(self) -> int:
-        return self.config.n_down + self.config.n_res
+        """Encoder stages after the stem: ``n_down`` downsamplings then ``n_res`` residual blocks."""
+        return self.config.widths.n_down + self.config.widths.n_res
 
     def stage_channels(self, i: int) -> int:
         """Channels of the output of encoder stage ``i``."""
-        return self.config.channels(min(i + 1, self.config.n_down))
+        return self.config.widths.channels(self.stage_level(i))
 
     def stage_level(self, i: int) -> int:
         """Resolution level (downsampling exponent) of the output of encoder stage ``i``."""
-        return min(i + 1, self.config.n_down)
-
-    def check_input(self, x: torch.Tensor, cond: Optional[torch.Tensor], name: str) -> None:
-        c = self.config
-        if x.dim() != 4 or x.shape[1] != c.in_channels:
-            raise ValueError(f"{name} must be (B, {c.in_channels}, H, W), got {tuple(x.shape)}")
-        f = 2 ** c.n_down
-        if x.shape[2] % f or x.shape[3] % f:
-            raise ValueError(f"{name}: H and W must be multiples of 2**n_down = {f}, got {tuple(x.shape[2:])}")
-        if c.cond_channels:
-            if cond is None or cond.dim() != 4 or cond.shape[0] != x.shape[0] or cond.shape[1] != c.cond_channels:
-                got = None if cond is None else tuple(cond.shape)
-                raise ValueError(f"{name} condition must be (B={x.shape[0]}, {c.cond_channels}, H, W), got {got}")
+        return min(i + 1, self.config.widths.n_down)
 
     def encode_stem(self, x: torch.Tensor) -> torch.Tensor:
         return self.stem(x)
 
     def encode_stage(self, i: int, x: torch.Tensor, cond: Optional[torch.Tensor]) -> torch.Tensor:
-        n_down = self.config.n_down
+        n_down = self.config.widths.n_down
         if i < n_down:
             return self.downs[i](x, cond)
         return self.res[i - n_down](x, cond)
@@ -165,7 +161,7 @@ class UNet(nn.Module):
         """Decoder from the bottleneck; ``skips[l]`` is the encoder output at level ``l < n_down``."""
         x = bottleneck
         for k, up in enumerate(self.ups):
-            level = self.config.n_down - 1 - k
+            level = self.config.widths.n_down - 1 - k
             x = up(x, skips[level] if self.config.skips else None)
         return x
 
@@ -190,12 +186,11 @@ class UNet(nn.Module):
     def forward(self, x: torch.Tensor, cond: Optional[torch.Tensor] = None,
                 base: Optional[torch.Tensor] = None) -> Tuple[torch.Tensor, torch.Tensor]:
         """See the class docstring; ``base`` is the residual base image (only with ``config.residual``)."""
-        self.check_input(x, cond, type(self).__name__ + " input")
         h = self.encode_stem(x)
         skips: List[torch.Tensor] = [h]
         for i in range(self.num_stages):
             h = self.encode_stage(i, h, cond)
-            if i < self.config.n_down - 1:
+            if i < self.config.widths.n_down - 1:
                 skips.append(h)
         features = self.decode(h, skips)
         return self.to_image(features, base), features

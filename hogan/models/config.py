@@ -5,11 +5,12 @@ sets (from YAML / CLI through :meth:`GeneratorConfig.from_dict`); it derives the
 configs (:meth:`GeneratorConfig.background_stream`, :meth:`~GeneratorConfig.object_stream`,
 :meth:`~GeneratorConfig.hand_stream`, :meth:`~GeneratorConfig.fusion`,
 :meth:`~GeneratorConfig.single_stream`), so the streams never see a
-global options object.
+global options object. The widths and depth the streams share are one :class:`UNetWidths`
+(:meth:`GeneratorConfig.widths`), held by each stream config and passed on to its :class:`UNetConfig`.
 
 Presets (``GENERATOR_PRESETS`` / ``DISCRIMINATOR_PRESETS``):
 
-- ``paper``: the official layout (reference §4.3, §5.1): base width 64, three stride-2
+- ``paper``: the layout of the official code: base width 64, three stride-2
   downsamplings to 512 channels, six bottleneck residual blocks (the first three with SPADE),
   nine feature samplers (after each downsampling and each residual block), SPADE hidden width
   128; PatchGAN with ndf 64, four stride-2 and one stride-1 layer. 183.4 M generator and
@@ -33,8 +34,8 @@ from typing import Any, Dict, Mapping
 from hogan.utils.config import config_from_dict  # noqa: E402  (re-exported)
 
 __all__ = [
-    "SAMPLER_KINDS",
     "UPSAMPLE_KINDS",
+    "UNetWidths",
     "UNetConfig",
     "BackgroundStreamConfig",
     "ObjectStreamConfig",
@@ -48,8 +49,17 @@ __all__ = [
     "config_from_dict",
 ]
 
-SAMPLER_KINDS = ("none", "bilinear", "attention")
+#: Decoder upsampling of a U-Net (see :class:`UNetWidths`); ``hogan.models.blocks.UpBlock`` builds them.
 UPSAMPLE_KINDS = ("transpose", "resize")
+
+
+def _sampler_kinds():
+    """The names in the sampler registry ``hogan.models.sampler.SAMPLERS`` (the one list of sampler
+    kinds). Imported when a config is checked, not when this module loads: sampler.py imports this
+    module."""
+    from hogan.models.sampler import SAMPLERS
+
+    return tuple(SAMPLERS)
 
 
 def _check_positive(obj, *names: str) -> None:
@@ -96,57 +106,41 @@ class _PresetConfig:
 
 
 @dataclass(frozen=True)
-class UNetConfig:
-    """An encoder / residual bottleneck / decoder network, optionally SPADE-modulated.
+class UNetWidths:
+    """Widths and depth of one encoder / residual bottleneck / decoder network.
 
     Channel width at level ``l`` (resolution ``H / 2**l``) is ``min(base_channels * 2**l,
-    max_channels)``. The encoder is a 7x7 stem at level 0 then ``n_down`` stride-2 blocks; the
-    bottleneck is ``n_res`` residual blocks, the first ``n_spade_res`` of them SPADE blocks; the
-    decoder mirrors the encoder with transposed convolutions and, when ``skips`` is true, a
-    concatenation with the same-level encoder output followed by a 3x3 conv (the U-Net form).
+    max_channels)``, :meth:`channels`. Every stream of a generator has the same widths, which
+    :meth:`GeneratorConfig.widths` derives from the generator's flat fields.
 
     Attributes:
-        in_channels: input image channels.
-        out_channels: output image channels (tanh).
-        cond_channels: SPADE condition channels; 0 means no SPADE at all (plain affine
-            InstanceNorm everywhere), which is how the topology ablations switch SPADE off.
-        base_channels, max_channels, n_down, n_res, n_spade_res: see above.
-        spade_hidden: width of SPADE's shared condition conv.
-        skips: U-Net skip connections (False gives the ResNet encoder-decoder of the background).
+        base_channels: width at full resolution (level 0), a positive int.
+        max_channels: the widest level, an int ``>= base_channels``.
+        n_down: stride-2 encoder downsamplings (and decoder upsamplings), a non-negative int; image
+            height and width must be multiples of ``2**n_down``.
+        n_res: residual blocks in the bottleneck, a non-negative int.
         edge_kernel: odd kernel of the full-resolution stem and output convs (7 officially).
-        residual: the output conv predicts a change of a given base image instead of the image
-            (see :meth:`hogan.models.blocks.UNet.to_image`); its weights start at zero.
-        upsample: decoder upsampling, ``"transpose"`` (official: ConvTranspose 3x3 stride 2) or
-            ``"resize"`` (bilinear x2, ``align_corners=False``, then conv 3x3): the latter has no
-            uneven kernel overlap, hence no checkerboard pattern.
+        upsample: decoder upsampling, one of :data:`UPSAMPLE_KINDS`: ``"transpose"`` (official:
+            ConvTranspose 3x3 stride 2) or ``"resize"`` (bilinear x2, ``align_corners=False``, then
+            conv 3x3): the latter has no uneven kernel overlap, hence no checkerboard pattern.
     """
 
-    in_channels: int = 3
-    out_channels: int = 3
-    cond_channels: int = 0
     base_channels: int = 64
     max_channels: int = 512
     n_down: int = 3
     n_res: int = 6
-    n_spade_res: int = 3
-    spade_hidden: int = 128
-    skips: bool = True
     edge_kernel: int = 7
-    residual: bool = False
     upsample: str = "transpose"
 
     def __post_init__(self):
         if self.upsample not in UPSAMPLE_KINDS:
-            raise ValueError(f"UNetConfig.upsample must be one of {UPSAMPLE_KINDS}, got {self.upsample!r}")
-        _check_positive(self, "in_channels", "out_channels", "base_channels", "max_channels",
-                        "spade_hidden", "edge_kernel")
+            raise ValueError(f"UNetWidths.upsample must be one of {UPSAMPLE_KINDS}, got {self.upsample!r}")
+        _check_positive(self, "base_channels", "max_channels", "edge_kernel")
         if self.edge_kernel % 2 != 1:
-            raise ValueError(f"UNetConfig.edge_kernel must be odd, got {self.edge_kernel}")
-        _check_non_negative(self, "cond_channels", "n_down", "n_res", "n_spade_res")
-        if self.n_spade_res > self.n_res:
-            raise ValueError(f"UNetConfig.n_spade_res ({self.n_spade_res}) must be <= n_res ({self.n_res})")
+            raise ValueError(f"UNetWidths.edge_kernel must be odd, got {self.edge_kernel}")
+        _check_non_negative(self, "n_down", "n_res")
         if self.max_channels < self.base_channels:
-            raise ValueError("UNetConfig.max_channels must be >= base_channels")
+            raise ValueError("UNetWidths.max_channels must be >= base_channels")
 
     def channels(self, level: int) -> int:
         """Feature channels at encoder level ``level`` (0 = full resolution)."""
@@ -154,35 +148,74 @@ class UNetConfig:
 
 
 @dataclass(frozen=True)
+class UNetConfig:
+    """An encoder / residual bottleneck / decoder network, optionally SPADE-modulated.
+
+    The encoder is a stem conv (``widths.edge_kernel``) at level 0 then ``widths.n_down`` stride-2
+    blocks; the bottleneck is ``widths.n_res`` residual blocks, the first ``n_spade_res`` of them
+    SPADE blocks; the decoder mirrors the encoder and, when ``skips`` is true, concatenates the
+    same-level encoder output followed by a 3x3 conv (the U-Net form). Widths per level:
+    :meth:`UNetWidths.channels`.
+
+    Attributes:
+        in_channels: input image channels.
+        out_channels: output image channels (tanh).
+        cond_channels: SPADE condition channels; 0 means no SPADE at all (plain affine
+            InstanceNorm everywhere), which is how the topology ablations switch SPADE off.
+        widths: the :class:`UNetWidths` (channels, depth, edge kernel, upsampling).
+        n_spade_res: how many of the ``widths.n_res`` bottleneck blocks are SPADE blocks.
+        spade_hidden: width of SPADE's shared condition conv.
+        skips: U-Net skip connections (False gives the ResNet encoder-decoder of the background).
+        residual: the output conv predicts a change of a given base image instead of the image
+            (see :meth:`hogan.models.blocks.UNet.to_image`); its weights start at zero.
+    """
+
+    in_channels: int = 3
+    out_channels: int = 3
+    cond_channels: int = 0
+    widths: UNetWidths = field(default_factory=UNetWidths)
+    n_spade_res: int = 3
+    spade_hidden: int = 128
+    skips: bool = True
+    residual: bool = False
+
+    def __post_init__(self):
+        _check_widths(self)
+        _check_positive(self, "in_channels", "out_channels", "spade_hidden")
+        _check_non_negative(self, "cond_channels", "n_spade_res")
+        if self.n_spade_res > self.widths.n_res:
+            raise ValueError(f"UNetConfig.n_spade_res ({self.n_spade_res}) must be <= widths.n_res "
+                             f"({self.widths.n_res})")
+
+
+def _check_widths(obj) -> None:
+    if not isinstance(obj.widths, UNetWidths):
+        raise TypeError(f"{type(obj).__name__}.widths must be a UNetWidths, got {type(obj.widths).__name__}")
+
+
+@dataclass(frozen=True)
 class BackgroundStreamConfig:
     """Background inpainting stream: ResNet encoder-decoder on ``(src_image * bg_mask, bg_mask)``.
 
-    Fields as in :class:`UNetConfig` (no SPADE). ``skips`` adds U-Net skip connections so that the
-    known background can pass at full resolution (off = the official ResNet generator).
+    ``widths`` as in :class:`UNetConfig` (no SPADE). ``skips`` adds U-Net skip connections so that
+    the known background can pass at full resolution (off = the official ResNet generator).
     ``keep_known`` returns the known source pixels unchanged and fills only the hole, with a
     learned change (residual U-Net head) of a parameter-free push-pull fill
     (:func:`hogan.models.fill.push_pull_fill`): ``I_b = src * bg_mask + net(fill) * (1 - bg_mask)``
     (off = the network's output everywhere).
     """
 
-    base_channels: int = 64
-    max_channels: int = 512
-    n_down: int = 3
-    n_res: int = 6
-    edge_kernel: int = 7
+    widths: UNetWidths = field(default_factory=UNetWidths)
     skips: bool = False
     keep_known: bool = False
-    upsample: str = "transpose"
 
     def __post_init__(self):
-        _check_positive(self, "base_channels", "max_channels")
-        _check_non_negative(self, "n_down", "n_res")
+        _check_widths(self)
 
     def unet(self) -> UNetConfig:
-        return UNetConfig(in_channels=4, out_channels=3, cond_channels=0,
-                          base_channels=self.base_channels, max_channels=self.max_channels,
-                          n_down=self.n_down, n_res=self.n_res, n_spade_res=0, skips=self.skips,
-                          edge_kernel=self.edge_kernel, residual=self.keep_known, upsample=self.upsample)
+        """The stream's U-Net: 4 input channels (masked image and mask), 3 output, no SPADE."""
+        return UNetConfig(in_channels=4, out_channels=3, cond_channels=0, widths=self.widths, n_spade_res=0,
+                          skips=self.skips, residual=self.keep_known)
 
 
 @dataclass(frozen=True)
@@ -191,33 +224,28 @@ class _SpadeStreamConfig:
 
     ``use_topology=False`` is the "no topology" ablation: no SPADE layers, plain norm.
     ``topo_channels`` is the channel count of the topology map; ``residual`` makes the U-Net
-    predict a change of its input image; the other fields as in :class:`UNetConfig`.
+    predict a change of its input image; ``widths``, ``n_spade_res`` and ``spade_hidden`` as in
+    :class:`UNetConfig`.
     """
 
     topo_channels: int = 3
     use_topology: bool = True
-    base_channels: int = 64
-    max_channels: int = 512
-    n_down: int = 3
-    n_res: int = 6
+    widths: UNetWidths = field(default_factory=UNetWidths)
     n_spade_res: int = 3
     spade_hidden: int = 128
-    edge_kernel: int = 7
     residual: bool = False
-    upsample: str = "transpose"
 
     def __post_init__(self):
-        _check_positive(self, "topo_channels", "base_channels", "max_channels", "spade_hidden")
-        _check_non_negative(self, "n_down", "n_res", "n_spade_res")
+        _check_widths(self)
+        _check_positive(self, "topo_channels", "spade_hidden")
+        _check_non_negative(self, "n_spade_res")
 
     def unet(self) -> UNetConfig:
-        """The stream's U-Net (SPADE only with ``use_topology``)."""
+        """The stream's U-Net (SPADE only with ``use_topology``), 3 input and 3 output channels."""
         topo = self.use_topology
         return UNetConfig(in_channels=3, out_channels=3, cond_channels=self.topo_channels if topo else 0,
-                          base_channels=self.base_channels, max_channels=self.max_channels, n_down=self.n_down,
-                          n_res=self.n_res, n_spade_res=self.n_spade_res if topo else 0,
-                          spade_hidden=self.spade_hidden, skips=True, edge_kernel=self.edge_kernel,
-                          residual=self.residual, upsample=self.upsample)
+                          widths=self.widths, n_spade_res=self.n_spade_res if topo else 0,
+                          spade_hidden=self.spade_hidden, skips=True, residual=self.residual)
 
 
 @dataclass(frozen=True)
@@ -226,8 +254,8 @@ class ObjectStreamConfig(_SpadeStreamConfig):
 
     ``use_topology=False`` is the "no object topology" ablation: no SPADE layers, plain norm.
     ``topo_channels`` is the channel count of ``PoseMaps.topo_obj``; ``residual`` makes the
-    U-Net predict a change of its input ``coarse * mask_obj``; the other fields as in
-    :class:`UNetConfig`.
+    U-Net predict a change of its input ``coarse * mask_obj``; ``widths``, ``n_spade_res`` and
+    ``spade_hidden`` as in :class:`UNetConfig`.
     """
 
 
@@ -236,8 +264,9 @@ class SamplerConfig:
     """A feature sampler moving source-branch features to the target along the flow.
 
     Attributes:
-        kind: ``"attention"`` (learned softmax over a ``kernel_size`` x ``kernel_size`` window
-            around the flowed location), ``"bilinear"`` (plain flow warp) or ``"none"``.
+        kind: a name in the sampler registry ``hogan.models.sampler.SAMPLERS``: ``"attention"``
+            (learned softmax over a ``kernel_size`` x ``kernel_size`` window around the flowed
+            location), ``"bilinear"`` (plain flow warp) or ``"none"``.
         kernel_size: odd window size of the attention sampler.
         hidden: width of the attention sampler's logit network.
     """
@@ -247,8 +276,9 @@ class SamplerConfig:
     hidden: int = 128
 
     def __post_init__(self):
-        if self.kind not in SAMPLER_KINDS:
-            raise ValueError(f"SamplerConfig.kind must be one of {SAMPLER_KINDS}, got {self.kind!r}")
+        kinds = _sampler_kinds()
+        if self.kind not in kinds:
+            raise ValueError(f"SamplerConfig.kind must be one of {kinds}, got {self.kind!r}")
         _check_positive(self, "kernel_size", "hidden")
         if self.kernel_size % 2 != 1:
             raise ValueError(f"SamplerConfig.kernel_size must be odd, got {self.kernel_size}")
@@ -263,7 +293,8 @@ class HandStreamConfig(_SpadeStreamConfig):
     ``use_topology=False`` is the "no hand topology" ablation (no SPADE in either branch).
     ``topo_channels`` is the channel count of ``PoseMaps.topo_hand``; ``sampler`` configures every
     sampler; ``residual`` makes each branch predict a change of its input (the masked coarse target
-    / the masked source hand); the other fields as in :class:`UNetConfig`.
+    / the masked source hand); ``widths``, ``n_spade_res`` and ``spade_hidden`` as in
+    :class:`UNetConfig`.
     """
 
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
@@ -307,12 +338,15 @@ class GeneratorConfig(_PresetConfig):
     """The whole generator: widths, input channels and the ablation switches of paper §4.4.
 
     Attributes:
-        base_channels, max_channels, n_down, n_res, n_spade_res, spade_hidden: shared by all
-            streams (see :class:`UNetConfig`).
+        base_channels, max_channels, n_down, n_res, edge_kernel, upsample: shared by all
+            streams, which get them as one :class:`UNetWidths` (:meth:`widths`).
+        n_spade_res, spade_hidden: SPADE blocks and width of the object and hand U-Nets (see
+            :class:`UNetConfig`).
         hand_topo_channels, obj_topo_channels: channels of ``PoseMaps.topo_hand`` / ``topo_obj``.
         hand_topology, object_topology: SPADE on the hand / object topology (off = plain norm,
             the topology maps are not read).
-        sampler: ``"attention"`` | ``"bilinear"`` | ``"none"`` (paper Table 4).
+        sampler: ``"attention"`` | ``"bilinear"`` | ``"none"`` (paper Table 4), a name in
+            ``hogan.models.sampler.SAMPLERS``.
         sampler_kernel, sampler_hidden: attention sampler window and logit-net width.
         split_and_combine: three streams + fusion (True) or the single-stream U-Net baseline of
             paper Table 5 (False).
@@ -333,7 +367,7 @@ class GeneratorConfig(_PresetConfig):
             single-stream baseline pastes the source on ``paste_mask * bg_mask``). Needs inputs
             with ``paste_mask``. Off = the official fused image everywhere.
         upsample: decoder upsampling of every U-Net, ``"transpose"`` (official) or ``"resize"``
-            (bilinear x2 + conv, no checkerboards); see :class:`UNetConfig`.
+            (bilinear x2 + conv, no checkerboards); see :class:`UNetWidths`.
         single_stream_width_mult: width multiplier of the single-stream U-Net, chosen so that its
             parameter count is comparable to the split generator's (within ~10% for both presets).
         fusion_kernel: kernel of the two mask convolutions.
@@ -367,8 +401,9 @@ class GeneratorConfig(_PresetConfig):
                         "obj_topo_channels", "sampler_kernel", "sampler_hidden", "fusion_kernel",
                         "edge_kernel")
         _check_non_negative(self, "n_down", "n_res", "n_spade_res")
-        if self.sampler not in SAMPLER_KINDS:
-            raise ValueError(f"GeneratorConfig.sampler must be one of {SAMPLER_KINDS}, got {self.sampler!r}")
+        kinds = _sampler_kinds()
+        if self.sampler not in kinds:
+            raise ValueError(f"GeneratorConfig.sampler must be one of {kinds}, got {self.sampler!r}")
         if self.upsample not in UPSAMPLE_KINDS:
             raise ValueError(f"GeneratorConfig.upsample must be one of {UPSAMPLE_KINDS}, got {self.upsample!r}")
         if not self.single_stream_width_mult > 0:
@@ -380,32 +415,30 @@ class GeneratorConfig(_PresetConfig):
         self.fusion()
 
     @property
-    def variant(self) -> str:
-        """Registry name of the generator this config builds."""
-        return "hogan" if self.split_and_combine else "single_stream"
-
-    @property
     def downsample_factor(self) -> int:
         """Image height and width must be multiples of this."""
         return 2 ** self.n_down
 
-    def _widths(self) -> Dict[str, Any]:
-        return dict(base_channels=self.base_channels, max_channels=self.max_channels, n_down=self.n_down,
-                    n_res=self.n_res, edge_kernel=self.edge_kernel, upsample=self.upsample)
+    def widths(self) -> UNetWidths:
+        """The :class:`UNetWidths` every stream gets, from the flat fields ``base_channels``,
+        ``max_channels``, ``n_down``, ``n_res``, ``edge_kernel`` and ``upsample``."""
+        return UNetWidths(base_channels=self.base_channels, max_channels=self.max_channels, n_down=self.n_down,
+                          n_res=self.n_res, edge_kernel=self.edge_kernel, upsample=self.upsample)
 
     def background_stream(self) -> BackgroundStreamConfig:
-        return BackgroundStreamConfig(skips=self.background_skips, keep_known=self.refine_coarse, **self._widths())
+        return BackgroundStreamConfig(widths=self.widths(), skips=self.background_skips,
+                                      keep_known=self.refine_coarse)
 
     def object_stream(self) -> ObjectStreamConfig:
         return ObjectStreamConfig(topo_channels=self.obj_topo_channels, use_topology=self.object_topology,
-                                  n_spade_res=self.n_spade_res, spade_hidden=self.spade_hidden,
-                                  residual=self.refine_coarse, **self._widths())
+                                  widths=self.widths(), n_spade_res=self.n_spade_res,
+                                  spade_hidden=self.spade_hidden, residual=self.refine_coarse)
 
     def hand_stream(self) -> HandStreamConfig:
         return HandStreamConfig(topo_channels=self.hand_topo_channels, use_topology=self.hand_topology,
-                                n_spade_res=self.n_spade_res, spade_hidden=self.spade_hidden,
-                                sampler=SamplerConfig(self.sampler, self.sampler_kernel, self.sampler_hidden),
-                                residual=self.refine_coarse, **self._widths())
+                                widths=self.widths(), n_spade_res=self.n_spade_res,
+                                spade_hidden=self.spade_hidden, residual=self.refine_coarse,
+                                sampler=SamplerConfig(self.sampler, self.sampler_kernel, self.sampler_hidden))
 
     def fusion(self) -> FusionConfig:
         return FusionConfig(hand_channels=self.base_channels, object_channels=self.base_channels,
@@ -417,16 +450,15 @@ class GeneratorConfig(_PresetConfig):
         in_channels = 3 + 1 + 3 + self.hand_topo_channels + self.obj_topo_channels + 2
         base = max(1, round(self.base_channels * self.single_stream_width_mult))
         top = max(base, round(self.max_channels * self.single_stream_width_mult))
-        return UNetConfig(in_channels=in_channels, out_channels=3, cond_channels=0, base_channels=base,
-                          max_channels=top, n_down=self.n_down, n_res=self.n_res, n_spade_res=0,
-                          skips=True, edge_kernel=self.edge_kernel, residual=self.refine_coarse,
-                          upsample=self.upsample)
+        widths = dataclasses.replace(self.widths(), base_channels=base, max_channels=top)
+        return UNetConfig(in_channels=in_channels, out_channels=3, cond_channels=0, widths=widths, n_spade_res=0,
+                          skips=True, residual=self.refine_coarse)
 
 
 
 @dataclass(frozen=True)
 class DiscriminatorConfig(_PresetConfig):
-    """Conditional PatchGAN (reference §5.1).
+    """Conditional PatchGAN, the official code's discriminator layout.
 
     ``n_down`` conv4x4 stride-2 layers (the first without norm) then ``n_extra`` conv4x4 stride-1
     layers, each with InstanceNorm (no affine) and LeakyReLU(0.2), then a conv4x4 stride-1 to one

@@ -1,4 +1,4 @@
-"""Conditional PatchGAN discriminator (reference §5.1) on the target image and its pose condition."""
+"""Conditional PatchGAN discriminator (the official code's layout) on the target image and its pose condition."""
 from __future__ import annotations
 
 from typing import List, Tuple, Union

@@ -9,7 +9,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from hogan.utils.checks import check_tensor
+from hogan.utils.checks import check_range, check_tensor, debug_checks_enabled
 
 __all__ = ["push_pull_fill"]
 
@@ -29,14 +29,15 @@ def push_pull_fill(image: torch.Tensor, mask: torch.Tensor, eps: float = 1e-6) -
 
     Args:
         image: ``(B, C, H, W)`` float, any range.
-        mask: ``(B, 1, H, W)`` float in [0, 1], 1 = known. Fractional values weight the pixel.
+        mask: ``(B, 1, H, W)`` float in [0, 1], 1 = known. Fractional values weight the pixel. The
+            range is checked only in debug mode (``hogan.utils.checks.debug_checks``).
     Returns:
         ``(B, C, H, W)``, same dtype and device as ``image``. Differentiable in ``image``.
     """
     dims = check_tensor(image, "image", ("B", "C", "H", "W"), "float")
     check_tensor(mask, "mask", ("B", 1, "H", "W"), "float", dims)
-    if mask.numel() and (mask.min() < 0 or mask.max() > 1):
-        raise ValueError("mask must be in [0, 1] (1 = known pixel)")
+    if debug_checks_enabled():
+        check_range(mask, "mask (1 = known pixel)", 0.0, 1.0)
     mask = mask.to(image.dtype)
     sums, weights = [image * mask], [mask]
     while sums[-1].shape[-2] > 1 or sums[-1].shape[-1] > 1:

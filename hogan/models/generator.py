@@ -1,18 +1,22 @@
-"""The HOGAN generator (paper Fig. 2, Eq. 7), its single-stream baseline, and the variant registry.
+"""The HOGAN generator (paper Fig. 2, Eq. 7) and its single-stream baseline.
 
-``build_generator(config)`` returns ``GENERATORS[config.variant](config)``:
+``build_generator(config)`` returns, by ``config.split_and_combine``:
 
-- ``"hogan"`` (:class:`Generator`): background, object and hand streams, fused by two learned
+- True: :class:`Generator`, background, object and hand streams, fused by two learned
   masks. The source reconstruction reuses the streams with the source pose maps: the object
   stream on the source rendering, the hand stream's source branch (which sees the real source
   hand, so it needs no transfer: the source<-source flow is zero) and the same background.
-- ``"single_stream"`` (:class:`SingleStreamGenerator`): the paper's "without S&C" baseline
-  (Table 5), one plain U-Net on every input concatenated, about as many parameters.
+- False: :class:`SingleStreamGenerator`, the paper's "without S&C" baseline (Table 5), one plain
+  U-Net on every input concatenated, about as many parameters.
+
+Input checks: :class:`~hogan.models.inputs.GeneratorInputs` checks shapes, dtypes and devices when
+it is built (and values in debug mode); ``forward`` adds, once, only what depends on the generator
+config (``_check_inputs``). The streams and U-Nets check nothing.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Dict, Optional, Type
+from typing import Optional
 
 import torch
 import torch.nn as nn
@@ -22,28 +26,17 @@ from hogan.models.config import FusionConfig, GeneratorConfig
 from hogan.models.inputs import GeneratorInputs
 from hogan.models.streams import BackgroundStream, HandStream, ObjectStream
 
-__all__ = ["GENERATORS", "register_generator", "build_generator", "fuse", "FusionHeads", "coarse_composite",
+__all__ = ["build_generator", "fuse", "FusionHeads", "coarse_composite",
            "GeneratorOutput", "Generator", "SingleStreamGenerator"]
-
-GENERATORS: Dict[str, Type[nn.Module]] = {}
-
-
-def register_generator(name: str) -> Callable[[type], type]:
-    """Class decorator adding a generator class (constructor ``cls(config: GeneratorConfig)``)."""
-    def deco(cls):
-        if name in GENERATORS:
-            raise ValueError(f"generator {name!r} already registered")
-        GENERATORS[name] = cls
-        cls.variant = name
-        return cls
-    return deco
 
 
 def build_generator(config: GeneratorConfig) -> nn.Module:
-    """The generator variant selected by ``config`` (``config.variant``)."""
+    """:class:`Generator` when ``config.split_and_combine`` is true, else :class:`SingleStreamGenerator`."""
     if not isinstance(config, GeneratorConfig):
         raise TypeError(f"build_generator expects a GeneratorConfig, got {type(config).__name__}")
-    return GENERATORS[config.variant](config)
+    if config.split_and_combine:
+        return Generator(config)
+    return SingleStreamGenerator(config)
 
 
 def fuse(I_h: torch.Tensor, I_o: torch.Tensor, I_b: torch.Tensor, M_h: torch.Tensor,
@@ -124,6 +117,14 @@ class GeneratorOutput:
 
 
 def _check_inputs(inputs: GeneratorInputs, config: GeneratorConfig) -> None:
+    """The checks of ``inputs`` that depend on the generator ``config``; everything else
+    (shapes, dtypes, devices, and values in debug mode) :class:`GeneratorInputs` checked when it was built.
+
+    Raises ``TypeError`` unless ``inputs`` is a :class:`GeneratorInputs`; ``ValueError`` when the image
+    height or width is not a multiple of ``config.downsample_factor`` (``2**n_down``), when
+    ``config.paste_known`` is set and ``inputs.paste_mask`` is None, or when the topology maps' channel
+    counts differ from ``config.hand_topo_channels`` / ``obj_topo_channels``.
+    """
     if not isinstance(inputs, GeneratorInputs):
         raise TypeError(f"generator expects GeneratorInputs, got {type(inputs).__name__}")
     _, h, w = inputs.shape
@@ -140,7 +141,6 @@ def _check_inputs(inputs: GeneratorInputs, config: GeneratorConfig) -> None:
                              f"({'hand' if name == 'topo_hand' else 'obj'}_topo_channels)")
 
 
-@register_generator("hogan")
 class Generator(nn.Module):
     """HOGAN's split-and-combine generator.
 
@@ -229,7 +229,6 @@ def single_stream_input(inputs: GeneratorInputs, maps) -> torch.Tensor:
                       maps.topo_obj, maps.mask_hand, maps.mask_obj], 1)
 
 
-@register_generator("single_stream")
 class SingleStreamGenerator(nn.Module):
     """The "without split-and-combine" baseline: one plain U-Net on all inputs of one pose.
 

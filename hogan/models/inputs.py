@@ -5,8 +5,12 @@ Conventions (see ``hogan.render.warp``): pixel centres at ``(j + 0.5, i + 0.5)``
 of the full-resolution image with channel 0 = dx, ``flow_a<-b`` at pixel ``p`` of ``b`` pointing
 to ``p + flow`` in ``a``.
 
-Values are checked on construction (shapes, dtypes, ranges, binary masks); a failed check names
-the field and says what was expected.
+Construction always checks types, shapes, dtypes and devices (tensor metadata only); a failed check
+names the field and says what was expected. The value scans (``[-1, 1]`` ranges, binary masks,
+finite topology and flow) read every element, so they run only in debug mode
+(``HOGAN_DEBUG_CHECKS=1`` or ``hogan.utils.checks.debug_checks()``). These two classes are where
+data enters the networks: the generator, its streams and its U-Nets check nothing again except what
+depends on their config (see ``Generator.forward``).
 """
 from __future__ import annotations
 
@@ -16,29 +20,12 @@ from typing import Optional
 
 import torch
 
-from hogan.utils.checks import check_tensor
+from hogan.utils.checks import check_binary, check_finite, check_range, check_tensor, debug_checks_enabled
 
 __all__ = ["PoseMaps", "GeneratorInputs", "pose_condition", "pose_condition_channels", "make_dummy_inputs"]
 
 # Renderers interpolate in float; allow a little slack on the [-1, 1] range.
 _RANGE_TOL = 1e-4
-
-
-def _check_binary(x: torch.Tensor, name: str) -> None:
-    if not bool(((x == 0) | (x == 1)).all()):
-        bad = x[(x != 0) & (x != 1)]
-        raise ValueError(f"{name} must contain only 0 and 1, found e.g. {bad.flatten()[:3].tolist()}")
-
-
-def _check_range(x: torch.Tensor, name: str, low: float, high: float) -> None:
-    lo, hi = float(x.min()), float(x.max())
-    if lo < low - _RANGE_TOL or hi > high + _RANGE_TOL:
-        raise ValueError(f"{name} must lie in [{low}, {high}], got values in [{lo:.4g}, {hi:.4g}]")
-
-
-def _check_finite(x: torch.Tensor, name: str) -> None:
-    if not bool(torch.isfinite(x).all()):
-        raise ValueError(f"{name} contains NaN or inf")
 
 
 @dataclass(frozen=True)
@@ -82,11 +69,12 @@ class PoseMaps:
             value = getattr(self, f.name)
             if value.device != device:
                 raise ValueError(f"PoseMaps.{f.name} is on {value.device}, PoseMaps.coarse on {device}")
-        _check_range(self.coarse, "PoseMaps.coarse", -1.0, 1.0)
-        for name in ("topo_hand", "topo_obj", "flow"):
-            _check_finite(getattr(self, name), f"PoseMaps.{name}")
-        for name in ("mask_hand", "mask_obj", "flow_valid"):
-            _check_binary(getattr(self, name), f"PoseMaps.{name}")
+        if debug_checks_enabled():
+            check_range(self.coarse, "PoseMaps.coarse", -1.0, 1.0, _RANGE_TOL)
+            for name in ("topo_hand", "topo_obj", "flow"):
+                check_finite(getattr(self, name), f"PoseMaps.{name}")
+            for name in ("mask_hand", "mask_obj", "flow_valid"):
+                check_binary(getattr(self, name), f"PoseMaps.{name}")
 
     @property
     def mask_fg(self) -> torch.Tensor:
@@ -152,21 +140,27 @@ class GeneratorInputs:
         if self.bg_mask.device != self.src_image.device:
             raise ValueError(f"GeneratorInputs.bg_mask is on {self.bg_mask.device}, src_image on "
                              f"{self.src_image.device}")
-        _check_range(self.src_image, "GeneratorInputs.src_image", -1.0, 1.0)
-        _check_binary(self.bg_mask, "GeneratorInputs.bg_mask")
         if (self.aux_known is None) != (self.aux_fill is None):
             raise ValueError("GeneratorInputs.aux_known and aux_fill must be given together")
-        for name, ch in (("bg_fill", 3), ("paste_mask", 1), ("aux_known", 1), ("aux_fill", 3)):
+        optional = (("bg_fill", 3), ("paste_mask", 1), ("aux_known", 1), ("aux_fill", 3))
+        for name, ch in optional:
             value = getattr(self, name)
             if value is None:
                 continue
             check_tensor(value, f"GeneratorInputs.{name}", ("B", ch, "H", "W"), "float", dims)
             if value.device != self.src_image.device:
                 raise ValueError(f"GeneratorInputs.{name} is on {value.device}, src_image on {self.src_image.device}")
-            if ch == 1:
-                _check_binary(value, f"GeneratorInputs.{name}")
-            else:
-                _check_range(value, f"GeneratorInputs.{name}", -1.0, 1.0)
+        if debug_checks_enabled():
+            check_range(self.src_image, "GeneratorInputs.src_image", -1.0, 1.0, _RANGE_TOL)
+            check_binary(self.bg_mask, "GeneratorInputs.bg_mask")
+            for name, ch in optional:
+                value = getattr(self, name)
+                if value is None:
+                    continue
+                if ch == 1:
+                    check_binary(value, f"GeneratorInputs.{name}")
+                else:
+                    check_range(value, f"GeneratorInputs.{name}", -1.0, 1.0, _RANGE_TOL)
 
     @property
     def shape(self):

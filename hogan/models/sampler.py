@@ -5,9 +5,10 @@ the same surface point is at ``p + flow`` in the source. It may come at any reso
 full image, typically); each sampler resizes it to the feature grid with
 :func:`~hogan.render.warp.resize_flow`, which rescales the displacement values, so a shift of
 ``d`` pixels at full resolution is ``d / 2**l`` pixels at level ``l``. (The official code feeds a
-normalised, axis-transposed flow to a kernel that reads pixels, reference §4.4; we do not.)
+normalised, axis-transposed flow to a kernel that reads pixels; we do not.)
 
-Variants (paper Table 4), registered in ``SAMPLERS``:
+Variants (paper Table 4), registered in ``SAMPLERS``, the one list of sampler kinds (``SAMPLER_KINDS``
+and the config checks read it):
 
 - ``attention``: for each target location, a learned softmax over the ``k x k`` integer offsets
   around the flowed source location; output = sum of weights x bilinear source samples.
@@ -28,8 +29,9 @@ import torch.nn.functional as F
 from hogan.models.blocks import init_weights
 from hogan.models.config import SamplerConfig
 from hogan.render.warp import pixel_grid, resize_flow, sample_at, warp_by_flow
+from hogan.utils.precision import widen
 
-__all__ = ["SAMPLERS", "register_sampler", "build_sampler", "resize_mask", "window_offsets",
+__all__ = ["SAMPLERS", "SAMPLER_KINDS", "register_sampler", "build_sampler", "resize_mask", "window_offsets",
            "sample_windows", "FeatureSampler", "NoSampler", "BilinearSampler", "AttentionSampler"]
 
 SAMPLERS: Dict[str, Type["FeatureSampler"]] = {}
@@ -94,16 +96,6 @@ def sample_windows(source: torch.Tensor, flow: torch.Tensor, kernel_size: int) -
     return samples.view(b, c, kernel_size * kernel_size, h, w)
 
 
-def _sampling_precision(x: torch.Tensor) -> torch.Tensor:
-    """Features to sample from, in at least float32.
-
-    ``sample_at`` builds the sampling grid in the features' dtype; in bfloat16 (8-bit mantissa) a
-    position near pixel 128 is only known to about half a pixel, so reduced-precision features are
-    sampled in float32 (CUDA autocast runs ``grid_sample`` in float32 anyway).
-    """
-    return x.float() if x.dtype in (torch.float16, torch.bfloat16) else x
-
-
 def _check_pair(source: torch.Tensor, target: torch.Tensor, flow: torch.Tensor, valid: torch.Tensor) -> None:
     if source.dim() != 4 or source.shape != target.shape:
         raise ValueError(f"source and target features must be equal (B, C, h, w) shapes, got "
@@ -158,7 +150,8 @@ class BilinearSampler(FeatureSampler):
     """Plain bilinear flow warp of the source features (paper Table 4, "Bilinear"); no parameters."""
 
     def transfer(self, source, target, flow_s):
-        source = _sampling_precision(source)
+        # Sampled in at least float32 (``widen``): the sampling grid is built in the features' dtype.
+        source = widen(source)
         return warp_by_flow(source, flow_s.to(source.dtype))
 
 
@@ -201,7 +194,7 @@ class AttentionSampler(FeatureSampler):
         hidden = self.target_proj(target) + self.source_proj(windows.reshape(b, c * k2, h, w).to(target.dtype))
         logits = self.logits(self.act(hidden))
         # Softmax in at least float32: under fp16 autocast the K logits can overflow exp.
-        return torch.softmax(logits.float() if logits.dtype in (torch.float16, torch.bfloat16) else logits, dim=1)
+        return torch.softmax(widen(logits), dim=1)
 
     def forward(self, source, target, flow, valid, weights: Optional[torch.Tensor] = None):
         """As :class:`FeatureSampler`; ``weights`` ``(B, K, h, w)``, if given, replaces the learned
@@ -212,7 +205,9 @@ class AttentionSampler(FeatureSampler):
         size = target.shape[-2:]
         flow_s = resize_flow(flow, size)
         valid_s = resize_mask(valid, size).to(target.dtype)
-        sampled = _sampling_precision(source)
+        # ``sample_at`` builds the sampling grid in the features' dtype; in bfloat16 (8-bit mantissa) a
+        # position near pixel 128 is only known to about half a pixel, so sample in at least float32.
+        sampled = widen(source)
         windows = sample_windows(sampled, flow_s.to(sampled.dtype), self.kernel_size)
         if weights is None:
             weights = self.attention_weights(target, windows)
@@ -223,3 +218,8 @@ class AttentionSampler(FeatureSampler):
                                  f"got {tuple(weights.shape)}")
         out = (weights.unsqueeze(1) * windows).sum(2)
         return target + valid_s * out.to(target.dtype)
+
+
+#: The kinds registered above, in order: ``("none", "bilinear", "attention")``. The config checks
+#: read ``SAMPLERS`` itself, so a kind registered later is accepted too.
+SAMPLER_KINDS = tuple(SAMPLERS)

@@ -1,7 +1,9 @@
 """The three generator streams (paper Fig. 2): background, object and hand.
 
 Each stream is its own module built from its own config. Inputs are plain tensors at the full
-image resolution ``H x W`` (multiples of ``2**n_down``); images are in [-1, 1].
+image resolution ``H x W`` (multiples of ``2**n_down``); images are in [-1, 1]. The streams are
+internal to the generator and do not check their arguments: ``GeneratorInputs`` and
+``Generator.forward`` did (shapes, dtypes and, in debug mode, values).
 """
 from __future__ import annotations
 
@@ -15,7 +17,6 @@ from hogan.models.blocks import UNet
 from hogan.models.config import BackgroundStreamConfig, HandStreamConfig, ObjectStreamConfig
 from hogan.models.fill import push_pull_fill
 from hogan.models.sampler import build_sampler
-from hogan.utils.checks import check_tensor
 
 __all__ = ["BackgroundStream", "ObjectStream", "HandStream", "HandStreamOutput"]
 
@@ -23,8 +24,8 @@ __all__ = ["BackgroundStream", "ObjectStream", "HandStream", "HandStreamOutput"]
 class BackgroundStream(nn.Module):
     """Inpaints the known background into a full background image ``I_b``.
 
-    ResNet encoder / residual blocks / decoder without SPADE (reference §4.2); skip connections
-    only with ``config.skips``.
+    The official background network is a ResNet encoder / residual blocks / decoder without SPADE
+    and without skip connections; ``config.skips`` adds U-Net skips.
 
     Forward:
         src_image: ``(B, 3, H, W)`` in [-1, 1]; bg_mask: ``(B, 1, H, W)`` in {0, 1}, 1 where the
@@ -43,15 +44,11 @@ class BackgroundStream(nn.Module):
 
     def forward(self, src_image: torch.Tensor, bg_mask: torch.Tensor,
                 fill: Optional[torch.Tensor] = None) -> Tuple[torch.Tensor, torch.Tensor]:
-        dims = check_tensor(src_image, "src_image", ("B", 3, "H", "W"), "float")
-        check_tensor(bg_mask, "bg_mask", ("B", 1, "H", "W"), "float", dims)
         x = torch.cat([src_image * bg_mask, bg_mask], 1)
         if not self.config.keep_known:
             return self.net(x)
         if fill is None:
             fill = push_pull_fill(src_image, bg_mask)
-        else:
-            check_tensor(fill, "fill", ("B", 3, "H", "W"), "float", dims)
         image, features = self.net(x, base=fill)
         return src_image * bg_mask + image * (1 - bg_mask), features
 
@@ -75,12 +72,7 @@ class ObjectStream(nn.Module):
 
     def forward(self, coarse: torch.Tensor, mask_obj: torch.Tensor,
                 topo_obj: Optional[torch.Tensor]) -> Tuple[torch.Tensor, torch.Tensor]:
-        dims = check_tensor(coarse, "coarse", ("B", 3, "H", "W"), "float")
-        check_tensor(mask_obj, "mask_obj", ("B", 1, "H", "W"), "float", dims)
-        cond = None
-        if self.config.use_topology:
-            check_tensor(topo_obj, "topo_obj", ("B", self.config.topo_channels, "H", "W"), "float", dims)
-            cond = topo_obj
+        cond = topo_obj if self.config.use_topology else None
         x = coarse * mask_obj
         return self.net(x, cond, base=x if self.config.residual else None)
 
@@ -96,7 +88,7 @@ class HandStreamOutput:
 
 
 class HandStream(nn.Module):
-    """Target hand refinement with source-feature transfer (paper §3.2, reference §4.2).
+    """Target hand refinement with source-feature transfer (paper §3.2).
 
     Two U-Nets of the same design with separate weights run in lock-step:
 
@@ -132,24 +124,11 @@ class HandStream(nn.Module):
 
     def forward(self, src_image, src_mask_hand, src_topo_hand, tgt_coarse, tgt_mask_hand, tgt_topo_hand,
                 flow, flow_valid, with_source: bool = True) -> HandStreamOutput:
-        dims = check_tensor(src_image, "src_image", ("B", 3, "H", "W"), "float")
-        check_tensor(src_mask_hand, "src_mask_hand", ("B", 1, "H", "W"), "float", dims)
-        check_tensor(tgt_coarse, "tgt_coarse", ("B", 3, "H", "W"), "float", dims)
-        check_tensor(tgt_mask_hand, "tgt_mask_hand", ("B", 1, "H", "W"), "float", dims)
-        check_tensor(flow, "flow", ("B", 2, "H", "W"), "float", dims)
-        check_tensor(flow_valid, "flow_valid", ("B", 1, "H", "W"), "float", dims)
-        cond_s = cond_t = None
-        if self.config.use_topology:
-            shape = ("B", self.config.topo_channels, "H", "W")
-            cond_s = src_topo_hand
-            cond_t = tgt_topo_hand
-            check_tensor(cond_s, "src_topo_hand", shape, "float", dims)
-            check_tensor(cond_t, "tgt_topo_hand", shape, "float", dims)
+        cond_s, cond_t = (src_topo_hand, tgt_topo_hand) if self.config.use_topology else (None, None)
         x_s = src_image * src_mask_hand
         x_t = tgt_coarse * tgt_mask_hand
-        self.source_net.check_input(x_s, cond_s, "hand source input")
 
-        n_down = self.config.n_down
+        n_down = self.config.widths.n_down
         h_s, h_t = self.source_net.encode_stem(x_s), self.target_net.encode_stem(x_t)
         skips_s: List[torch.Tensor] = [h_s]
         skips_t: List[torch.Tensor] = [h_t]

@@ -3,6 +3,7 @@ import pytest
 import torch
 
 from hogan.models import push_pull_fill
+from hogan.utils.checks import debug_checks
 
 
 def _holey_mask(b, h, w, seed):
@@ -54,5 +55,8 @@ def test_gradient_and_input_checks():
     assert torch.autograd.gradcheck(lambda x: push_pull_fill(x, mask), (img,))
     with pytest.raises(ValueError, match="mask"):
         push_pull_fill(img, mask.expand(1, 2, 8, 8))
-    with pytest.raises(ValueError, match="in \\[0, 1\\]"):
+    with debug_checks(False):            # the value range is scanned in debug mode only
         push_pull_fill(img, mask * 2)
+    with debug_checks():
+        with pytest.raises(ValueError, match="in \\[0, 1\\]"):
+            push_pull_fill(img, mask * 2)

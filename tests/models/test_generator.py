@@ -1,9 +1,8 @@
-"""Generator: fusion equation, outputs, ablation structure, presets, registry, autocast."""
+"""Generator: fusion equation, outputs, ablation structure, presets, builder, autocast."""
 import pytest
 import torch
 
 from hogan.models import (
-    GENERATORS,
     SPADE,
     FusionConfig,
     FusionHeads,
@@ -15,7 +14,6 @@ from hogan.models import (
     count_parameters,
     fuse,
     make_dummy_inputs,
-    register_generator,
 )
 
 TINY = dict(base_channels=4, max_channels=16, n_down=2, n_res=2, n_spade_res=1, spade_hidden=8, sampler_kernel=3,
@@ -87,15 +85,21 @@ def test_every_parameter_gets_a_gradient(inputs):
 
 
 def test_input_checks(inputs):
+    """The checks that depend on the generator config run at the entry point, ``forward``: the
+    streams and U-Nets inside do not check again."""
     G = build_generator(GeneratorConfig(**dict(TINY, hand_topo_channels=4)))
     with pytest.raises(ValueError, match="topo_hand has 3 channels"):
         G(inputs)
-    G = build_generator(GeneratorConfig(**dict(TINY, n_down=3)))
+    G = build_generator(GeneratorConfig(**dict(TINY, obj_topo_channels=5)))
+    with pytest.raises(ValueError, match="topo_obj has 3 channels"):
+        G(inputs)
     odd = make_dummy_inputs(1, 36, 36, generator=torch.Generator().manual_seed(0))
-    with pytest.raises(ValueError, match="multiple of 2\\*\\*n_down = 8"):
-        G(odd)
-    with pytest.raises(TypeError, match="GeneratorInputs"):
-        G(inputs.src)
+    for split in (True, False):
+        G = build_generator(GeneratorConfig(**dict(TINY, n_down=3, split_and_combine=split)))
+        with pytest.raises(ValueError, match="multiple of 2\\*\\*n_down = 8"):
+            G(odd)
+        with pytest.raises(TypeError, match="GeneratorInputs"):
+            G(inputs.src)
 
 
 def _spade_count(module):
@@ -171,10 +175,38 @@ def test_config_from_dict_and_presets():
     assert GeneratorConfig.from_dict(cfg.to_dict()) == cfg
 
 
-def test_registry():
-    assert GENERATORS["hogan"] is Generator and GENERATORS["single_stream"] is SingleStreamGenerator
-    with pytest.raises(ValueError, match="already registered"):
-        register_generator("hogan")(type("Dup", (torch.nn.Module,), {}))
+def test_stream_configs_derive_their_widths_from_the_flat_generator_fields():
+    import dataclasses
+
+    from hogan.models import UNetWidths
+
+    cfg = GeneratorConfig.preset("cpu")
+    widths = cfg.widths()
+    assert widths == UNetWidths(base_channels=8, max_channels=64, n_down=3, n_res=2, edge_kernel=3, upsample="resize")
+    for stream in (cfg.background_stream(), cfg.object_stream(), cfg.hand_stream()):
+        assert stream.widths == widths and stream.unet().widths == widths
+    assert cfg.single_stream().widths == dataclasses.replace(widths, base_channels=19, max_channels=154)
+    # The run-facing config stays flat (YAML / CLI keys, the checkpoint's stored dict).
+    assert sorted(cfg.to_dict()) == sorted([
+        "base_channels", "max_channels", "n_down", "n_res", "n_spade_res", "spade_hidden", "hand_topo_channels",
+        "obj_topo_channels", "hand_topology", "object_topology", "sampler", "sampler_kernel", "sampler_hidden",
+        "split_and_combine", "background_skips", "refine_coarse", "paste_known", "upsample",
+        "single_stream_width_mult", "fusion_kernel", "edge_kernel"])
+    with torch.device("meta"):
+        G = build_generator(GeneratorConfig(**dict(TINY, base_channels=2, max_channels=6)))
+    for net in (G.background.net, G.object.net, G.hand.target_net, G.hand.source_net):
+        assert net.stem[0].out_channels == 2 and net.res[0].conv1.out_channels == 6
+    with pytest.raises(ValueError, match="edge_kernel must be odd"):
+        GeneratorConfig(**dict(TINY, edge_kernel=4))
+
+
+def test_build_generator_picks_the_class_by_split_and_combine():
+    split = build_generator(GeneratorConfig(**TINY))
+    single = build_generator(GeneratorConfig(**TINY, split_and_combine=False))
+    assert type(split) is Generator and type(single) is SingleStreamGenerator
+    assert split.config.split_and_combine and not single.config.split_and_combine
+    with pytest.raises(TypeError, match="expects a GeneratorConfig"):
+        build_generator(TINY)
 
 
 def test_autocast_bfloat16(inputs):
@@ -187,10 +219,10 @@ def test_autocast_bfloat16(inputs):
 # --- refine_coarse: residual streams, known background, mask prior ---------------------------------
 
 def test_residual_unet_returns_its_base_at_init_and_needs_one():
-    from hogan.models import UNet, UNetConfig
+    from hogan.models import UNet, UNetConfig, UNetWidths
     torch.manual_seed(0)
-    net = UNet(UNetConfig(base_channels=4, max_channels=8, n_down=2, n_res=1, n_spade_res=0, edge_kernel=3,
-                          residual=True))
+    net = UNet(UNetConfig(widths=UNetWidths(base_channels=4, max_channels=8, n_down=2, n_res=1, edge_kernel=3),
+                          n_spade_res=0, residual=True))
     x = torch.rand(2, 3, 16, 16) * 2 - 1
     base = torch.rand(2, 3, 16, 16) * 1.8 - 0.9
     image, _ = net(x, base=base)

@@ -1,10 +1,12 @@
-"""PoseMaps / GeneratorInputs contracts: shapes, ranges, binary masks, device moves."""
+"""PoseMaps / GeneratorInputs contracts: shapes and dtypes always, ranges and binary masks in debug
+mode, device moves."""
 import dataclasses
 
 import pytest
 import torch
 
 from hogan.models import GeneratorInputs, PoseMaps, make_dummy_inputs, pose_condition, pose_condition_channels
+from hogan.utils.checks import debug_checks
 
 
 def _maps(b=2, h=8, w=8, ch=3, co=3, **override):
@@ -43,15 +45,64 @@ def test_bad_shapes_name_the_field(field, value, match):
         _maps(**{field: value})
 
 
-def test_ranges_and_binary_masks_are_checked():
-    with pytest.raises(ValueError, match=r"coarse must lie in \[-1"):
-        _maps(coarse=torch.full((2, 3, 8, 8), 1.5))
-    with pytest.raises(ValueError, match="mask_obj must contain only 0 and 1"):
-        _maps(mask_obj=torch.full((2, 1, 8, 8), 0.5))
-    with pytest.raises(ValueError, match="flow contains NaN"):
-        _maps(flow=torch.full((2, 2, 8, 8), float("nan")))
-    with pytest.raises(TypeError, match="dtype"):
+def test_missing_topology_is_caught_at_the_entry_point():
+    # The streams and U-Nets no longer check their condition maps: a missing one stops here.
+    for field in ("topo_hand", "topo_obj"):
+        with pytest.raises(TypeError, match=f"PoseMaps.{field} must be a torch.Tensor, got NoneType"):
+            _maps(**{field: None})
+
+
+def test_dtypes_are_checked_always():
+    with debug_checks(False), pytest.raises(TypeError, match="dtype"):
         _maps(mask_hand=torch.zeros(2, 1, 8, 8, dtype=torch.int64))
+    with pytest.raises(TypeError, match="src_image must have dtype float"):
+        GeneratorInputs(torch.zeros(2, 3, 8, 8, dtype=torch.uint8), _maps(), _maps(), torch.ones(2, 1, 8, 8))
+    with debug_checks(False), pytest.raises(TypeError, match="dtype"):
+        _maps(flow=torch.zeros(2, 2, 8, 8, dtype=torch.int32))
+
+
+_BAD_MAPS = [
+    (dict(coarse=torch.full((2, 3, 8, 8), 1.5)), r"coarse must lie in \[-1, 1\]"),
+    (dict(mask_obj=torch.full((2, 1, 8, 8), 0.5)), "mask_obj must contain only 0 and 1"),
+    (dict(flow_valid=torch.full((2, 1, 8, 8), 2.0)), "flow_valid must contain only 0 and 1"),
+    (dict(flow=torch.full((2, 2, 8, 8), float("nan"))), "flow contains NaN"),
+    (dict(topo_hand=torch.full((2, 3, 8, 8), float("inf"))), "topo_hand contains NaN or inf"),
+]
+
+
+@pytest.mark.parametrize("override,match", _BAD_MAPS)
+def test_pose_map_values_are_scanned_in_debug_mode_only(override, match):
+    with debug_checks(False):                # off (the default): no value scan
+        assert isinstance(_maps(**override), PoseMaps)
+    with debug_checks():
+        with pytest.raises(ValueError, match=match):
+            _maps(**override)
+        _maps()                              # good values pass
+
+
+def test_generator_input_values_are_scanned_in_debug_mode_only():
+    src, tgt = _maps(), _maps()
+    img = torch.zeros(2, 3, 8, 8)
+    bg = torch.ones(2, 1, 8, 8)
+    half = torch.full((2, 1, 8, 8), 0.5)
+    bad = [
+        (dict(src_image=img + 2), "src_image must lie in"),
+        (dict(bg_mask=half), "bg_mask must contain only 0 and 1"),
+        (dict(paste_mask=half), "paste_mask must contain only 0 and 1"),
+        (dict(bg_fill=img - 3), "bg_fill must lie in"),
+        (dict(aux_known=half, aux_fill=img), "aux_known must contain only 0 and 1"),
+        (dict(aux_known=bg, aux_fill=img + 1.5), "aux_fill must lie in"),
+    ]
+    base = dict(src_image=img, src=src, tgt=tgt, bg_mask=bg)
+    for override, match in bad:
+        with debug_checks(False):
+            GeneratorInputs(**dict(base, **override))
+        with debug_checks():
+            with pytest.raises(ValueError, match=match):
+                GeneratorInputs(**dict(base, **override))
+    with debug_checks():
+        # The renderers' float slack on [-1, 1] is accepted.
+        GeneratorInputs(**dict(base, src_image=img + 1 + 5e-5, bg_fill=img - 1 - 5e-5, paste_mask=bg))
 
 
 def test_generator_inputs_checks():
@@ -59,8 +110,6 @@ def test_generator_inputs_checks():
     img = torch.zeros(2, 3, 8, 8)
     bg = torch.ones(2, 1, 8, 8)
     GeneratorInputs(img, src, tgt, bg)
-    with pytest.raises(ValueError, match="src_image must lie"):
-        GeneratorInputs(img + 2, src, tgt, bg)
     with pytest.raises(ValueError, match="bg_mask"):
         GeneratorInputs(img, src, tgt, torch.ones(2, 1, 4, 4))
     with pytest.raises(ValueError, match="tgt.coarse"):
@@ -69,6 +118,10 @@ def test_generator_inputs_checks():
         GeneratorInputs(img, src, _maps(ch=4), bg)
     with pytest.raises(TypeError, match="PoseMaps"):
         GeneratorInputs(img, src, {"coarse": img}, bg)
+    with pytest.raises(ValueError, match="paste_mask must have shape"):
+        GeneratorInputs(img, src, tgt, bg, paste_mask=torch.ones(2, 3, 8, 8))
+    with pytest.raises(ValueError, match="aux_known and aux_fill must be given together"):
+        GeneratorInputs(img, src, tgt, bg, aux_known=bg)
 
 
 def test_frozen_and_to_casts_every_tensor():

@@ -162,6 +162,26 @@ def test_attention_can_learn_the_right_offset():
     assert weights[:, _offset_index(k, 1, 0), :, :-1].mean() > 0.8
 
 
+def test_sampler_kinds_are_the_registry():
+    from hogan.models import SAMPLER_KINDS, SAMPLERS, GeneratorConfig, register_sampler
+
+    assert SAMPLER_KINDS == tuple(SAMPLERS) == ("none", "bilinear", "attention")
+    assert all(SAMPLERS[kind].kind == kind for kind in SAMPLER_KINDS)
+    with pytest.raises(ValueError, match="sampler must be one of \\('none', 'bilinear', 'attention'\\)"):
+        GeneratorConfig(sampler="nearest")
+    # A registered kind is a valid config value at once: the configs read the registry.
+    register_sampler("test_identity")(type("IdentitySampler", (NoSampler,), {}))
+    try:
+        assert GeneratorConfig(sampler="test_identity").hand_stream().sampler.kind == "test_identity"
+        assert build_sampler(SamplerConfig("test_identity"), 3).kind == "test_identity"
+        with pytest.raises(ValueError, match="already registered"):
+            register_sampler("test_identity")(NoSampler)
+    finally:
+        del SAMPLERS["test_identity"]
+    with pytest.raises(ValueError, match="kind must be one of"):
+        SamplerConfig("test_identity")
+
+
 def test_bad_arguments_raise():
     sampler = AttentionSampler(3, 3, hidden=4).to(DT)
     src = _features()

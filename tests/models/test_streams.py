@@ -13,12 +13,14 @@ from hogan.models import (
     SamplerConfig,
     UNet,
     UNetConfig,
+    UNetWidths,
     count_parameters,
     make_dummy_inputs,
 )
 from hogan.models.spade import InstanceNorm2d
 
-TINY = dict(base_channels=4, max_channels=16, n_down=2, n_res=2, n_spade_res=1, spade_hidden=8, edge_kernel=3)
+WIDTHS = UNetWidths(base_channels=4, max_channels=16, n_down=2, n_res=2, edge_kernel=3)
+TINY = dict(widths=WIDTHS, n_spade_res=1, spade_hidden=8)
 
 
 @pytest.fixture(scope="module")
@@ -41,21 +43,34 @@ def test_instance_norm_matches_torch():
     torch.testing.assert_close(ours(x), ref(x))
 
 
-def test_unet_shapes_and_size_check():
+def test_unet_shapes():
+    # Sizes that are not multiples of 2**n_down and missing topology maps are caught where the data
+    # enters (test_generator.test_input_checks, test_model_inputs.test_missing_topology_is_caught_...).
     net = UNet(UNetConfig(in_channels=5, out_channels=2, cond_channels=3, **TINY))
     x, cond = torch.randn(2, 5, 16, 24), torch.randn(2, 3, 16, 24)
     image, feats = net(x, cond)
     assert image.shape == (2, 2, 16, 24) and feats.shape == (2, 4, 16, 24)
     assert image.abs().max() <= 1
-    with pytest.raises(ValueError, match="multiples of 2\\*\\*n_down = 4"):
-        net(torch.randn(2, 5, 18, 24), torch.randn(2, 3, 18, 24))
-    with pytest.raises(ValueError, match="condition"):
-        net(x, None)
+    assert [net.stage_channels(i) for i in range(net.num_stages)] == [8, 16, 16, 16]
+    assert [net.stage_level(i) for i in range(net.num_stages)] == [1, 2, 2, 2]
+
+
+def test_unet_widths_checks():
+    assert WIDTHS.channels(0) == 4 and WIDTHS.channels(1) == 8 and WIDTHS.channels(5) == 16
+    with pytest.raises(ValueError, match="edge_kernel must be odd"):
+        UNetWidths(edge_kernel=4)
+    with pytest.raises(ValueError, match="max_channels must be >= base_channels"):
+        UNetWidths(base_channels=8, max_channels=4)
+    with pytest.raises(ValueError, match="upsample must be one of"):
+        UNetWidths(upsample="nearest")
+    with pytest.raises(ValueError, match="n_spade_res \\(3\\) must be <= widths.n_res \\(2\\)"):
+        UNetConfig(widths=WIDTHS, n_spade_res=3)
+    with pytest.raises(TypeError, match="widths must be a UNetWidths"):
+        ObjectStreamConfig(widths=dict(base_channels=4))
 
 
 def test_background_stream_reads_only_the_known_background(inputs):
-    stream = BackgroundStream(BackgroundStreamConfig(base_channels=4, max_channels=16, n_down=2, n_res=2,
-                                                     edge_kernel=3))
+    stream = BackgroundStream(BackgroundStreamConfig(widths=WIDTHS))
     I_b, feats = stream(inputs.src_image, inputs.bg_mask)
     assert I_b.shape == (2, 3, 32, 32) and feats.shape == (2, 4, 32, 32)
     assert I_b.abs().max() <= 1
@@ -95,7 +110,7 @@ def _hand_args(inputs, src_image=None):
 def test_hand_stream_shapes_and_sampler_layout(inputs):
     cfg = HandStreamConfig(topo_channels=3, sampler=SamplerConfig("attention", 3, 8), **TINY)
     stream = HandStream(cfg)
-    assert len(stream.samplers) == cfg.n_down + cfg.n_res
+    assert len(stream.samplers) == cfg.widths.n_down + cfg.widths.n_res
     seen = []
     hooks = [s.register_forward_hook(lambda m, args, out: seen.append((tuple(args[0].shape), tuple(args[2].shape))))
              for s in stream.samplers]
@@ -132,5 +147,3 @@ def test_hand_stream_without_topology_has_no_spade(inputs):
     torch.testing.assert_close(a, b, rtol=0, atol=0)
     with_topo = HandStream(HandStreamConfig(topo_channels=3, **TINY))
     assert _has_spade(with_topo.target_net) and _has_spade(with_topo.source_net)
-    with pytest.raises(TypeError, match="tgt_topo_hand must be a torch.Tensor"):
-        with_topo(inputs.src_image, s.mask_hand, s.topo_hand, t.coarse, t.mask_hand, None, t.flow, t.flow_valid)
