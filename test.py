@@ -45,11 +45,13 @@ def _png(img01: torch.Tensor) -> bytes:
 def main(argv=None) -> int:
     from hogan.data import collate_pairs, load_pairs, make_test_pairs
     from hogan.data.pairs import PairDataset, ids_to_pairs
-    from hogan.inference import DEFAULT_CHECKPOINT, METHODS, HOGANInference
+    from hogan.apps import load_inference
+    from hogan.config import ExperimentConfig, apply_overrides, load_config
+    from hogan.data.factory import build_frame_dataset
+    from hogan.inference import DEFAULT_CHECKPOINT, METHODS
     from hogan.metrics.regions import RegionMetrics, period2_energy, region_masks
     from hogan.metrics.suite import MetricSuite
-    from hogan.training.config import ExperimentConfig, apply_overrides, load_config
-    from hogan.training.trainer import build_pair_dataset
+    from hogan.training.checkpoint import read_payload
     from hogan.utils.io import atomic_write_bytes
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -74,7 +76,7 @@ def main(argv=None) -> int:
     if args.config is not None:
         cfg = load_config(args.config, args.overrides)
     else:
-        stored = torch.load(ckpt, map_location="cpu", weights_only=False)["config"] if ckpt else {}
+        stored = read_payload(ckpt)["config"] if ckpt else {}
         cfg = ExperimentConfig.from_dict(apply_overrides(stored, args.overrides))
     d = cfg.to_dict()
     if args.data is not None and args.data != cfg.data.name:
@@ -86,7 +88,7 @@ def main(argv=None) -> int:
         d["data"]["args"]["seed"] = seed
     cfg = ExperimentConfig.from_dict(d)
 
-    base, _ = build_pair_dataset(cfg, split=args.split, mode="random")
+    base = build_frame_dataset(cfg.data, split=args.split)
     path = getattr(base, "test_pairs_path", None)
     if args.seed is None and path and os.path.isfile(path):
         ids, _ = load_pairs(path)
@@ -101,7 +103,7 @@ def main(argv=None) -> int:
     if not pairs:
         raise SystemExit("no test pairs")
     dataset = PairDataset(base, mode="fixed", pairs=pairs)
-    model = HOGANInference(ckpt if need_g else None, device=args.device, config=cfg, need_generator=need_g, base=base)
+    model = load_inference(ckpt if need_g else None, device=args.device, config=cfg, method=args.method, base=base)
 
     size = cfg.data.image_size
     protocol = {"name": f"{cfg.data.name}-{args.split}-{size}px-{len(pairs)}pairs-{protocol_pairs}",

@@ -28,10 +28,10 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 def main(argv=None) -> int:
     sys.path.insert(0, ROOT)
-    from hogan.apps.common import synthetic_config_of
+    from hogan.apps.common import load_inference, synthetic_config_of
     from hogan.data import collate_pairs
     from hogan.data.synthetic import make_trajectory
-    from hogan.inference import DEFAULT_CHECKPOINT, HOGANInference
+    from hogan.inference import DEFAULT_CHECKPOINT
     from hogan.utils.io import atomic_write_bytes
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -41,7 +41,7 @@ def main(argv=None) -> int:
     p.add_argument("--methods", nargs="+", default=["hogan", "classical", "coarse"])
     p.add_argument("--out", default="results/temporal.json")
     args = p.parse_args(argv)
-    model = HOGANInference(args.checkpoint)
+    model = load_inference(args.checkpoint)
     sums = {m: {"static_bg": [0.0, 0], "hole": [0.0, 0], "hole_vs_truth": [0.0, 0]} for m in args.methods}
     for seed in args.seeds:
         src, tgts = make_trajectory(synthetic_config_of(model.config), seed=seed, num_frames=args.frames)

@@ -27,8 +27,7 @@ def main():
     import sys, os
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     from bench_render import scene
-    from hogan.losses.gan import d_loss_lsgan
-    from hogan.losses.objective import LossConfig, compute_generator_losses
+    from hogan.losses.objective import LossConfig, compute_discriminator_loss, compute_generator_losses
     from hogan.losses.perceptual import PerceptualLoss
     from hogan.models import DiscriminatorConfig, GeneratorConfig, PatchDiscriminator, build_generator, count_parameters, pose_condition
 
@@ -58,10 +57,7 @@ def main():
         og.zero_grad()
         losses["total"].backward()
         og.step()
-        cond = pose_condition(inputs.tgt)
-        logits = D(torch.cat([target, out.image.detach()]), torch.cat([cond, cond]))
-        r, f = logits.chunk(2)
-        dl = d_loss_lsgan(r, f)
+        dl = compute_discriminator_loss(D, target, out.image, pose_condition(inputs.tgt), lc)["total"]
         od.zero_grad()
         dl.backward()
         od.step()

@@ -10,7 +10,6 @@ generated | ground truth; one row per pair, ``--rows`` pairs spread evenly over 
 """
 import argparse
 import glob
-import io
 import os
 import sys
 
@@ -22,7 +21,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 def main(argv=None) -> int:
     sys.path.insert(0, ROOT)
-    from hogan.utils.io import atomic_write_bytes
+    from hogan.utils.image import write_png
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--images", required=True, help="test.py's DIR/images folder")
@@ -57,9 +56,7 @@ def main(argv=None) -> int:
     w = rows[0].shape[1]
     hgap = np.full((args.gap, w, 3), 255, np.uint8)
     grid = np.concatenate([x for r in rows for x in (r, hgap)][:-1], 0)
-    buf = io.BytesIO()
-    Image.fromarray(grid).save(buf, format="PNG", optimize=True)
-    atomic_write_bytes(args.out, buf.getvalue())
+    write_png(args.out, grid, optimize=True)
     cols = ["source", "coarse"] + [f"generated ({e})" for e in args.extra] + ["generated", "target"]
     print(f"[hogan] wrote {args.out} ({len(picks)} pairs, columns: {' | '.join(cols)})")
     return 0

@@ -1,8 +1,13 @@
-"""Inference from an exported model: the path shared by ``test.py``, the demo and the texture editor.
+"""Inference: a generator plus the geometry pipeline its data needs, shared by ``test.py``, the
+demo and the texture editor.
 
->>> model = HOGANInference()                  # the shipped checkpoint, CPU
+>>> from hogan.apps import load_inference
+>>> model = load_inference()                  # the shipped checkpoint, CPU (reads the file)
 >>> out = model.generate(pair_batch)          # collated {"src": ..., "tgt": ...}
 >>> out["image"]                              # (B, 3, H, W) in [-1, 1]
+
+This module reads no files itself: the checkpoint formats belong to
+:mod:`hogan.training.checkpoint`, and :func:`hogan.apps.load_inference` joins the two.
 """
 from __future__ import annotations
 
@@ -11,7 +16,7 @@ from typing import Any, Dict, Mapping, Optional
 
 import torch
 
-from hogan.training.config import ExperimentConfig
+from hogan.config import ExperimentConfig
 
 __all__ = ["DEFAULT_CHECKPOINT", "HOGANInference", "METHODS"]
 
@@ -30,41 +35,25 @@ class HOGANInference:
     """A generator plus the geometry pipeline its data needs.
 
     Args:
-        checkpoint: an ``export.pt`` / training checkpoint (default: the shipped model). May be
-            None for the no-learning methods, which then use ``config``.
-        device: ``"cpu"``, ``"cuda"``...
-        config: override the experiment config stored in the checkpoint (a dict or
-            :class:`ExperimentConfig`).
-        need_generator: load the generator (False for the baselines).
+        config: the experiment config (an :class:`ExperimentConfig` or a dict), normally the one the
+            generator was trained with; its ``data`` section builds the geometry pipeline.
+        generator: the generator (eval mode), or None for the no-learning methods only.
+        device: ``"cpu"``, ``"cuda"``...; the generator is moved there.
+        base: the frame dataset (lets real-data configs list their objects from it).
+        checkpoint: the file the generator came from (recorded only, e.g. in ``metrics.json``).
     """
 
-    def __init__(self, checkpoint: Optional[str] = DEFAULT_CHECKPOINT, device="cpu",
-                 config: Optional[Any] = None, need_generator: bool = True, base=None):
+    def __init__(self, config: Any = None, generator: Optional[torch.nn.Module] = None, device="cpu", base=None,
+                 checkpoint: Optional[str] = None):
         from hogan.pipeline import GeometryPipeline
-        from hogan.training.export import load_export
-        from hogan.training.trainer import build_assets
 
         self.device = torch.device(device)
-        self.generator = None
-        info: Dict[str, Any] = {}
-        if checkpoint is not None and need_generator:
-            self.generator, info = load_export(checkpoint, device=self.device)
-        elif checkpoint is not None and os.path.isfile(checkpoint):
-            info = {"config": torch.load(checkpoint, map_location="cpu", weights_only=False)["config"]}
-        if isinstance(config, ExperimentConfig):
-            self.config = config
-        elif config is not None:
-            self.config = ExperimentConfig.from_dict(config)
-        elif info.get("config") is not None:
-            self.config = ExperimentConfig.from_dict(info["config"])
-        else:
-            self.config = ExperimentConfig()
-        if need_generator and self.generator is None:
-            raise ValueError("method 'hogan' needs a checkpoint")
+        if config is None:
+            config = ExperimentConfig()
+        self.config = config if isinstance(config, ExperimentConfig) else ExperimentConfig.from_dict(config)
+        self.generator = None if generator is None else generator.to(self.device).eval()
         self.checkpoint = checkpoint
-        hand, objects = build_assets(self.config, base)
-        d = self.config.data
-        self.pipeline = GeometryPipeline(hand, objects, device=self.device, **d.pipeline_kwargs())
+        self.pipeline = GeometryPipeline.from_config(self.config.data, base=base, device=self.device)
 
     @torch.no_grad()
     def generate(self, batch: Mapping[str, Mapping[str, Any]], method: str = "hogan",
@@ -87,7 +76,8 @@ class HOGANInference:
         output = None
         if method == "hogan":
             if self.generator is None:
-                raise ValueError("this HOGANInference has no generator (need_generator=False)")
+                raise ValueError("method 'hogan' needs a generator; this HOGANInference was built without one "
+                                 "(load it with hogan.apps.load_inference(checkpoint))")
             output = self.generator(inputs, with_source=False)
             image = output.image.float().clamp(-1, 1)
         elif method == "coarse":

@@ -13,7 +13,8 @@ import torch
 import torch.nn.functional as F
 
 from hogan.models.fill import push_pull_fill
-from hogan.render.surface import AtlasPart, SurfaceAtlas, SurfaceMaps, build_surface_maps
+from hogan.render.atlas import SurfaceAtlas, hand_atlas_part, object_atlas_part
+from hogan.render.surface import SurfaceMaps, build_surface_maps
 from hogan.render.warp import sample_at
 from hogan.utils.inpaint import telea_fill
 
@@ -26,31 +27,6 @@ HOLE_FILLS = ("push_pull", "telea")
 #: What the hand texels not visible in the source hold: the constant ``fill_value`` or a TELEA
 #: completion in atlas space from the visible texels.
 HAND_FILLS = ("constant", "telea")
-
-
-def hand_atlas_part(hand_model) -> AtlasPart:
-    """The hand's :class:`AtlasPart` (faces and UV chart) of a hand model.
-
-    Uses the model's own ``uvs`` / ``face_uvs`` when it has them (the procedural hand), else the
-    MANO UV map from :func:`hogan.hand.uv.mano_uv` (the user's ``MANO_UV_right.obj`` or the
-    computed atlas).
-    """
-    faces = hand_model.faces.detach().cpu().long()
-    if getattr(hand_model, "uvs", None) is not None and getattr(hand_model, "face_uvs", None) is not None:
-        uvs, face_uvs = hand_model.uvs, hand_model.face_uvs
-    else:
-        from hogan.hand.uv import mano_uv
-
-        uvs, face_uvs = mano_uv(hand_model)
-    uvs = torch.as_tensor(uvs).detach().cpu().float()
-    face_uvs = torch.as_tensor(face_uvs).detach().cpu().long()
-    return AtlasPart(faces=faces, uvs=uvs, face_uvs=face_uvs, num_verts=int(hand_model.num_verts), name="hand")
-
-
-def object_atlas_part(mesh) -> AtlasPart:
-    """The :class:`AtlasPart` of an :class:`hogan.objects.mesh.ObjectMesh`."""
-    return AtlasPart(faces=mesh.faces.cpu().long(), uvs=mesh.uvs.cpu().float(), face_uvs=mesh.face_uvs.cpu().long(),
-                     num_verts=int(mesh.verts.shape[0]), texture=mesh.texture.cpu().float(), name=mesh.name)
 
 
 class GeometryPipeline:
@@ -110,6 +86,19 @@ class GeometryPipeline:
         self.bg_dilate = int(bg_dilate)
         self.fill_value = float(fill_value)
         self.depth_tol = float(depth_tol)
+
+    @classmethod
+    def from_config(cls, data, base=None, device="cpu") -> "GeometryPipeline":
+        """The pipeline a data config (:class:`hogan.config.DataConfig`) describes: its hand model and
+        objects (:func:`hogan.data.factory.build_assets`, listed from ``base`` for real data
+        without ``data.objects``) and its ``atlas_size``, ``bg_dilate``, ``bg_known``, ``hole_fill``,
+        ``hand_fill`` and ``inpaint_radius``."""
+        from hogan.data.factory import build_assets
+
+        hand, objects = build_assets(data, base)
+        return cls(hand, objects, atlas_size=data.atlas_size, bg_dilate=data.bg_dilate, bg_known=data.bg_known,
+                   hole_fill=data.hole_fill, hand_fill=data.hand_fill, inpaint_radius=float(data.inpaint_radius),
+                   device=device)
 
     # -- posing ---------------------------------------------------------------------------------
     def object_indices(self, names: Sequence[str]) -> torch.Tensor:

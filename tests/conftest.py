@@ -2,6 +2,7 @@
 import os
 
 import pytest
+import torch
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY_CONFIG = os.path.join(ROOT, "configs", "synthetic_tiny.yaml")
@@ -21,4 +22,4 @@ def synthetic_cache(tmp_path_factory):
 
 
 #: Devices every device-parametrised test runs on: the CPU, and CUDA when this machine has it.
-DEVICES = ["cpu"] + (["cuda"] if __import__("torch").cuda.is_available() else [])
+DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])

@@ -75,13 +75,20 @@ def test_copy_source_of_identical_pair_is_perfect(tiny_checkpoint):
     """Metric plumbing: when target == source, copy_source must score PSNR inf and SSIM 1."""
     from hogan.data import collate_pairs
     from hogan.data.synthetic import SyntheticDataset
-    from hogan.inference import HOGANInference
+    from hogan.apps import load_inference
 
-    model = HOGANInference(tiny_checkpoint)
+    model = load_inference(tiny_checkpoint)
     ds = SyntheticDataset(split="test", **{k: v for k, v in model.config.data.args.items()})
     s = ds[0]
     res = model.generate(collate_pairs([{"src": s, "tgt": s}]), method="copy_source")
     assert torch.equal(res["image"][0], s["image"])
+    # The no-learning methods need no generator; the generator method then says how to get one.
+    from hogan.inference import HOGANInference
+
+    bare = HOGANInference(model.config)
+    assert torch.equal(bare.generate(collate_pairs([{"src": s, "tgt": s}]), method="copy_source")["image"][0], s["image"])
+    with pytest.raises(ValueError, match="load_inference"):
+        bare.generate(collate_pairs([{"src": s, "tgt": s}]), method="hogan")
 
 
 def test_pose_transfer_demo_runs_and_writes_frames_and_gif(tiny_checkpoint, tmp_path):
@@ -99,9 +106,9 @@ def test_pose_transfer_with_user_annotations(tiny_checkpoint, tmp_path):
     """The argument form: an image file and HO3D-style meta pickles (here: a synthetic frame's)."""
     from hogan.apps.pose_transfer import main
     from hogan.data.synthetic import SyntheticDataset
-    from hogan.inference import HOGANInference
+    from hogan.training.checkpoint import read_config
 
-    cfg = HOGANInference(tiny_checkpoint).config
+    cfg = read_config(tiny_checkpoint)
     ds = SyntheticDataset(split="test", **dict(cfg.data.args))
     seq = os.path.join(ds.root, "test", ds.frame_ids()[0][0])
     out = str(tmp_path / "user")

@@ -15,15 +15,14 @@ def setup(synthetic_cache):
     from hogan.data import collate_pairs
     from hogan.data.pairs import PairDataset
     from hogan.pipeline import GeometryPipeline
-    from hogan.training import load_config
-    from hogan.training.trainer import build_assets, build_pair_dataset
+    from hogan.config import load_config
+    from hogan.data.factory import build_pair_dataset
 
     cfg = load_config(TINY, ["data.bg_dilate=3"])
-    base, _ = build_pair_dataset(cfg, "test")
+    base, _ = build_pair_dataset(cfg.data, "test")
     pairs = [(0, 3), (1, 2), (4, 6), (5, 7)]
     batch = collate_pairs([PairDataset(base, mode="fixed", pairs=pairs)[i] for i in range(len(pairs))])
-    hand, objects = build_assets(cfg, base)
-    pipe = GeometryPipeline(hand, objects, **cfg.data.pipeline_kwargs())
+    pipe = GeometryPipeline.from_config(cfg.data, base=base)
     maps = pipe.surface_maps(batch)
     return pipe, batch, maps
 
@@ -118,3 +117,19 @@ def test_pipeline_option_errors(setup):
                       (dict(bg_dilate=4), "bg_dilate")):
         with pytest.raises(ValueError, match=match):
             GeometryPipeline(pipe.hand_model, pipe.objects, atlas_size=pipe.atlas.size, **kw)
+
+
+def test_from_config_takes_every_geometry_option_and_the_datasets_assets(synthetic_cache):
+    from hogan.config import load_config
+    from hogan.data.factory import build_assets, build_frame_dataset
+    from hogan.pipeline import GeometryPipeline
+
+    cfg = load_config(TINY, ["data.bg_dilate=5", "data.bg_known=union", "data.hole_fill=push_pull",
+                             "data.hand_fill=constant", "data.inpaint_radius=3", "data.atlas_size=32"])
+    base = build_frame_dataset(cfg.data, "test")
+    pipe = GeometryPipeline.from_config(cfg.data, base=base)
+    assert (pipe.bg_dilate, pipe.bg_known, pipe.hole_fill, pipe.hand_fill, pipe.inpaint_radius, pipe.atlas.size) == \
+        (5, "union", "push_pull", "constant", 3.0, 32)
+    hand, objects = build_assets(cfg.data, base)
+    assert pipe.object_names == list(objects) == base.info["objects"]
+    assert torch.equal(pipe.hand_model.faces.cpu(), hand.faces.cpu())

@@ -1,15 +1,49 @@
-"""Helpers shared by the applications: the demo scene, image output, GIF writing."""
+"""Helpers shared by the applications: loading a model, the demo scene, image output, GIF writing."""
 from __future__ import annotations
 
 import io
+import os
 from typing import List, Optional
 
 import numpy as np
 import torch
 
+from hogan.utils.image import to_uint8
+from hogan.utils.image import write_png as write_png_image
 from hogan.utils.io import atomic_write_bytes
 
-__all__ = ["synthetic_config_of", "to_uint8", "write_png", "write_gif", "hstack", "vstack"]
+__all__ = ["load_inference", "synthetic_config_of", "write_png", "write_gif", "hstack", "vstack"]
+
+
+def load_inference(checkpoint: Optional[str] = None, device="cpu", config=None, method: str = "hogan", base=None):
+    """A :class:`hogan.inference.HOGANInference` from a checkpoint or export file.
+
+    Args:
+        checkpoint: an ``export.pt`` / training checkpoint of any supported format version
+            (default: the shipped ``assets/hogan_synthetic.pt``). For the no-learning methods it
+            may be None or missing (then ``config`` or the defaults are used).
+        device: ``"cpu"``, ``"cuda"``...
+        config: an :class:`~hogan.config.ExperimentConfig` (or dict) replacing the file's config.
+        method: ``"hogan"`` loads the generator; the baselines (:data:`hogan.inference.METHODS`)
+            only read the file's config.
+        base: the frame dataset (lets real-data configs list their objects from it).
+    """
+    from hogan.inference import DEFAULT_CHECKPOINT, METHODS, HOGANInference
+    from hogan.training.checkpoint import load_export, read_config
+
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; choose from {METHODS}")
+    checkpoint = DEFAULT_CHECKPOINT if checkpoint is None and method == "hogan" else checkpoint
+    generator = None
+    if method == "hogan":
+        generator, info = load_export(checkpoint, device=device)
+        stored = info["config"]
+    elif checkpoint is not None and os.path.isfile(checkpoint):
+        stored = read_config(checkpoint)
+    else:
+        stored = None
+    return HOGANInference(config if config is not None else stored, generator=generator, device=device, base=base,
+                          checkpoint=checkpoint if method == "hogan" else None)
 
 
 def synthetic_config_of(experiment_cfg, image_size: Optional[int] = None):
@@ -29,11 +63,6 @@ def synthetic_config_of(experiment_cfg, image_size: Optional[int] = None):
     return SyntheticConfig(**args)
 
 
-def to_uint8(img: torch.Tensor) -> np.ndarray:
-    """``(3, H, W)`` in [-1, 1] -> ``(H, W, 3)`` uint8."""
-    return ((img.detach().float().clamp(-1, 1).cpu().permute(1, 2, 0).numpy() + 1) * 127.5 + 0.5).astype(np.uint8)
-
-
 def hstack(images: List[torch.Tensor]) -> torch.Tensor:
     return torch.cat([i.float().cpu() for i in images], dim=2)
 
@@ -44,18 +73,14 @@ def vstack(images: List[torch.Tensor]) -> torch.Tensor:
 
 def write_png(path: str, img: torch.Tensor) -> None:
     """Write ``(3, H, W)`` in [-1, 1] as PNG (atomically)."""
-    from PIL import Image
-
-    buf = io.BytesIO()
-    Image.fromarray(to_uint8(img)).save(buf, format="PNG")
-    atomic_write_bytes(path, buf.getvalue())
+    write_png_image(path, img, (-1, 1))
 
 
 def write_gif(path: str, frames: List[torch.Tensor], fps: float = 8.0) -> None:
     """Write ``(3, H, W)`` frames in [-1, 1] as a looping GIF (atomically)."""
     from PIL import Image
 
-    pics = [Image.fromarray(to_uint8(f)) for f in frames]
+    pics = [Image.fromarray(to_uint8(f, (-1, 1))) for f in frames]
     buf = io.BytesIO()
     pics[0].save(buf, format="GIF", save_all=True, append_images=pics[1:], duration=int(1000 / fps), loop=0)
     atomic_write_bytes(path, buf.getvalue())

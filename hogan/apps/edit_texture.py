@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 import torch
 
-from hogan.apps.common import hstack, synthetic_config_of, vstack, write_png
+from hogan.apps.common import hstack, load_inference, synthetic_config_of, vstack, write_png
 
 __all__ = ["edit_texture_image", "visible_texture_centre", "run"]
 
@@ -117,9 +117,8 @@ def run(checkpoint: str, out: str, text: Optional[str] = "HOGAN 2022", logo_path
     """
     from hogan.data import collate_pairs
     from hogan.data.synthetic import make_trajectory
-    from hogan.inference import HOGANInference
 
-    model = HOGANInference(checkpoint, device=device, need_generator=method == "hogan")
+    model = load_inference(checkpoint, device=device, method=method)
     cfg = synthetic_config_of(model.config)
     src, tgts = make_trajectory(cfg, seed=seed, num_frames=num_targets, keyframes=max(2, num_targets))
     batch = collate_pairs([{"src": src, "tgt": t} for t in tgts])

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from hogan.apps.common import hstack, synthetic_config_of, write_gif, write_png
+from hogan.apps.common import hstack, load_inference, synthetic_config_of, write_gif, write_png
 
 
 def _meta_sample(meta: dict, image: Optional[torch.Tensor], size: int, scale: float, opengl: bool, hand_model) -> dict:
@@ -75,9 +75,8 @@ def run(checkpoint: str, out: str, frames: int = 24, seed: int = 0, device: str 
     """Run the demo; returns ``{"frames": [paths], "gif": path}``. ``method`` is one of
     :data:`hogan.inference.METHODS` (``classical`` / ``coarse`` show the no-learning baselines)."""
     from hogan.data import collate_pairs
-    from hogan.inference import HOGANInference
 
-    model = HOGANInference(checkpoint, device=device, need_generator=method == "hogan")
+    model = load_inference(checkpoint, device=device, method=method)
     size = model.config.data.image_size
     user = source_image is not None or source_meta is not None or target_meta
     if user:

@@ -1,6 +1,6 @@
 """DexYCB loader producing the common sample contract (:mod:`hogan.data.sample`).
 
-Layout read (``docs/data_formats.md`` section 3)::
+Layout read (``docs/data_formats.md`` 3.1; ``meta.yml`` 3.2, labels 3.4)::
 
     <root>/<YYYYMMDD>-subject-NN/<YYYYMMDD_HHMMSS>/meta.yml
     <root>/<subject>/<sequence>/<serial>/color_%06d.jpg, labels_%06d.npz
@@ -16,18 +16,20 @@ counted in ``skipped``. Each ``(subject, sequence, camera)`` is one ``seq`` of t
 frames of one ``seq`` share camera and background): ``seq = "<subject>/<sequence>/<serial>"``,
 ``frame = "%06d"``.
 
-**Skipped frames** (counted in ``skipped``, logged once): ``pose_m`` all zeros (no hand), the grasped
-object's ``pose_y`` all zeros, and sequences whose hand side is not in ``sides``. The grasped
-object is ``pose_y[ycb_grasp_ind]`` directly (``pose_y`` is in ``ycb_ids`` order); the official
-HOGAN code's "drop zero rows, then index" bug is not reproduced.
+**Skipped frames** (data_formats 3.4; counted in ``skipped``, logged once): ``pose_m`` all zeros
+(no hand), the grasped object's ``pose_y`` all zeros, and sequences whose hand side is not in
+``sides``. The grasped object is ``pose_y[ycb_grasp_ind]`` directly (``pose_y`` is in ``ycb_ids``
+order); the official HOGAN code's "drop zero rows, then index" bug (data_formats 3.10) is not
+reproduced.
 
-**Hand.** ``pose_m[0:48]`` is MANO in PCA form (45 components, ``flat_hand_mean=False``). The full
-axis-angle pose of the contract is ``full[0:3] = pose_m[0:3]``,
+**Hand** (data_formats 3.6). ``pose_m[0:48]`` is MANO in PCA form (45 components,
+``flat_hand_mean=False``). The full axis-angle pose of the contract is ``full[0:3] = pose_m[0:3]``,
 ``full[3:48] = hands_mean + pose_m[3:48] @ hands_components`` of that side's MANO pickle
 (:func:`pca_to_full_pose`); ``hand_trans = pose_m[48:51]``; the betas are the subject's
 ``mano.yml``. Labels are already in the OpenCV camera frame, so nothing is flipped. Left hands are
 supported with ``sides=("right", "left")`` (they use the unmodified ``MANO_LEFT.pkl``, as DexYCB's
-annotations were fitted with it); the default is right hands only, as HOGAN used.
+annotations were fitted with it; data_formats 1.7); the default is right hands only, as HOGAN
+used.
 
 **Crop.** A square box around ``joint_2d`` (21) and the projected object, enlarged by
 ``crop_scale``: the object is its YCB model's vertices under ``pose_y`` when a YCB root is known
@@ -70,7 +72,7 @@ SERIALS = (
     "836212060125", "839512060362", "840412060917", "841412060263",
     "932122060857", "932122060861", "932122061900", "932122062010",
 )
-#: YCB class id (values of ``ycb_ids`` and of ``seg``) -> YCB folder name.
+#: YCB class id (values of ``ycb_ids`` and of ``seg``) -> YCB folder name (data_formats 3.8).
 YCB_CLASSES = {
     1: "002_master_chef_can", 2: "003_cracker_box", 3: "004_sugar_box", 4: "005_tomato_soup_can",
     5: "006_mustard_bottle", 6: "007_tuna_fish_can", 7: "008_pudding_box", 8: "009_gelatin_box",

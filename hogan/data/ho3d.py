@@ -1,6 +1,6 @@
 """HO-3D v3 loader producing the common sample contract (:mod:`hogan.data.sample`).
 
-Layout read (``docs/data_formats.md`` section 2)::
+Layout read (``docs/data_formats.md`` 2.1; meta keys 2.4)::
 
     <root>/train.txt, <root>/evaluation.txt     "SEQ/FID" lines (FID 4-digit, e.g. ABF10/0000)
     <root>/<split>/<SEQ>/rgb/<FID>.png|.jpg     640x480 colour (.png tried first, then .jpg)
@@ -11,28 +11,30 @@ annotation fields are ``None`` (unannotated) is skipped; the count is kept in ``
 logged once. Depth PNGs and ``seg/`` masks are not read (the seg channel semantics are unconfirmed,
 so no ``mask_*`` keys are produced).
 
-**Frames.** HO-3D annotates in the OpenGL camera frame (y up, looking down -z). With
-``D = diag(1, -1, -1)`` (a rotation by pi about x, det +1):
+**Frames** (``docs/data_formats.md`` 2.5; ``docs/conventions.md`` section 5). HO-3D annotates in
+the OpenGL camera frame (y up, looking down -z). With ``D = diag(1, -1, -1)`` (a rotation by pi
+about x, det +1):
 
 * object: ``R = D Rodrigues(objRot)``, ``t = D objTrans``;
-* hand: MANO's root rotation turns about the wrist joint ``J0(beta)`` (not the origin), so the
-  OpenGL vertices are ``v = R0 (u - J0) + J0 + t`` where ``u`` does not depend on ``R0`` or
-  ``t``. Then ``D v = (D R0)(u - J0) + J0 + t'`` with ``t' = D (J0 + t) - J0``: the flipped hand
-  is the same MANO model with global rotation ``D R0`` and translation ``t'``, and the 45 finger
-  values and betas unchanged. ``J0(beta) = J_regressor[0] @ (v_template + shapedirs beta)`` is
-  affine in ``beta``, so it is precomputed once from the MANO pickle (``mano_dir`` /
+* hand: MANO's root rotation turns about the wrist joint ``J0(beta)`` (not the origin; data_formats
+  1.6), so the OpenGL vertices are ``v = R0 (u - J0) + J0 + t`` where ``u`` does not depend on
+  ``R0`` or ``t``. Then ``D v = (D R0)(u - J0) + J0 + t'`` with ``t' = D (J0 + t) - J0``: the
+  flipped hand is the same MANO model with global rotation ``D R0`` and translation ``t'``, and
+  the 45 finger values and betas unchanged. ``J0(beta) = J_regressor[0] @ (v_template + shapedirs
+  beta)`` is affine in ``beta``, so it is precomputed once from the MANO pickle (``mano_dir`` /
   ``HOGAN_MANO_DIR``) as ``a + B beta``; see :func:`opengl_to_opencv_mano`.
 
-**Evaluation split.** It has no hand pose: samples carry zeros for the hand parameters and
-``has_hand_pose=False`` (the dataset's ``has_hand_pose`` attribute is ``False`` too, and
-:class:`hogan.data.pairs.PairDataset` refuses it unless told otherwise). The crop uses the
+**Evaluation split** (data_formats 2.4). It has no hand pose: samples carry zeros for the hand
+parameters and ``has_hand_pose=False`` (the dataset's ``has_hand_pose`` attribute is ``False`` too,
+and :class:`hogan.data.pairs.PairDataset` refuses it unless told otherwise). The crop uses the
 ``handBoundingBox`` and the projected object corners. The HOGAN generator needs hand poses, so the
 default split is ``"train"``.
 
-**Crop.** A square box around the projected ``handJoints3D`` (21) and ``objCorners3D`` (8),
-enlarged by ``crop_scale``, resized to ``image_size`` (bilinear, zeros outside the image); ``K``
-is updated with :func:`hogan.render.camera.crop_intrinsics`, so projecting with the sample's ``K``
-lands on the crop pixels.
+**Crop** (pixel conventions: ``docs/conventions.md`` section 3). A square box around the
+projected ``handJoints3D`` (21) and ``objCorners3D`` (8), enlarged by ``crop_scale``, resized to
+``image_size`` (bilinear, zeros outside the image); ``K`` is updated with
+:func:`hogan.render.camera.crop_intrinsics`, so projecting with the sample's ``K`` lands on the
+crop pixels.
 """
 from __future__ import annotations
 

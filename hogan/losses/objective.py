@@ -12,7 +12,7 @@ Generator: ``lambda_adv * L_adv^G + lambda_rec * L_rec + lambda_perc * L_perc
 
 The paper's Eq. 10 has only the first three terms (lambda_1 = lambda_rec, lambda_2 = lambda_perc,
 values from the official train script); the mask terms and their weights (1, 1) come from the
-official code (reference §5.2). Discriminator: ``lambda_d * (mean((1 - D(x_t))^2) + mean((1 + D(I))^2))``.
+official code (its train script sets both to 1). Discriminator: ``lambda_d * (mean((1 - D(x_t))^2) + mean((1 + D(I))^2))``.
 """
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ __all__ = ["LossConfig", "reconstruction_l1", "compute_generator_losses", "compu
 
 @dataclass(frozen=True)
 class LossConfig:
-    """Loss weights (defaults: the official train script, reference §5.2).
+    """Loss weights (defaults: the values of the official train script).
 
     Attributes:
         lambda_adv: adversarial term of G (1).
@@ -82,9 +82,6 @@ class LossConfig:
 
     def to_dict(self) -> Dict[str, Any]:
         return dataclasses.asdict(self)
-
-    def build_perceptual(self, allow_download=None) -> PerceptualLoss:
-        return PerceptualLoss(self.perceptual, allow_download=allow_download)
 
 
 def reconstruction_l1(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -170,11 +167,22 @@ def compute_discriminator_loss(discriminator: nn.Module, real_image: torch.Tenso
                                cond: torch.Tensor, config: LossConfig = LossConfig()) -> Dict[str, torch.Tensor]:
     """Discriminator objective (Eq. 8) on real and generated targets under the same condition.
 
-    ``fake_image`` is detached here. ``cond`` is ``pose_condition(inputs.tgt)``.
-    Returns ``{"d_real", "d_fake", "total"}`` with ``total = lambda_d * (d_real + d_fake)``.
+    Args:
+        discriminator: ``D(image, cond) -> logits`` (per-sample normalisation only, e.g. the
+            PatchGAN with InstanceNorm, so that judging ``[real; fake]`` in one forward equals two
+            calls); may be DDP-wrapped.
+        real_image, fake_image: ``(B, 3, H, W)`` float in ``[-1, 1]``; ``fake_image`` is detached here.
+        cond: ``(B, C, H, W)`` pose condition, ``pose_condition(inputs.tgt)``.
+        config: ``lambda_d``.
+
+    Returns:
+        ``{"d_real", "d_fake", "total"}`` (float32 scalars) with ``d_real = mean((1 - D(real))^2)``,
+        ``d_fake = mean((1 + D(fake))^2)`` and ``total = lambda_d * (d_real + d_fake)``.
     """
     dims = check_tensor(real_image, "real_image", ("B", 3, "H", "W"), "float")
     check_tensor(fake_image, "fake_image", ("B", 3, "H", "W"), "float", dims)
-    d_real = lsgan_real_term(discriminator(real_image, cond))
-    d_fake = lsgan_fake_term(discriminator(fake_image.detach(), cond))
+    logits = discriminator(torch.cat([real_image, fake_image.detach()]), torch.cat([cond, cond]))
+    real_logits, fake_logits = logits.float().chunk(2)
+    d_real = lsgan_real_term(real_logits)
+    d_fake = lsgan_fake_term(fake_logits)
     return {"d_real": d_real, "d_fake": d_fake, "total": config.lambda_d * (d_real + d_fake)}

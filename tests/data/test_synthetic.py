@@ -78,7 +78,7 @@ def test_hand_touches_without_interpenetration(dataset_root):
     """Independent check: hand vertices inside the object (winding number) lie within the contact
     tolerance of its surface (exact closest points), for every frame."""
     from hogan.hand import load_hand_model
-    from hogan.objects.mesh import closest_points_on_faces
+    from hogan.objects.decimate import closest_points_on_faces
     from hogan.objects.procedural import load_procedural_object
 
     hand = load_hand_model("procedural")
@@ -109,12 +109,12 @@ def test_rendered_masks_agree_with_the_geometry_pipeline(dataset_root):
     """The surface maps rebuilt from the annotations see the same hand/object pixels as the
     renderer that made the images (same meshes, same rasterizer)."""
     from hogan.pipeline import GeometryPipeline
-    from hogan.training.trainer import build_assets
-    from hogan.training.config import ExperimentConfig
+    from hogan.config import ExperimentConfig
+    from hogan.data.factory import build_assets
 
     ds = SyntheticDataset(dataset_root, "test")
     cfg = ExperimentConfig.from_dict({"data": {"name": "synthetic", "image_size": 48, "atlas_size": 32}})
-    hand, objects = build_assets(cfg, ds)
+    hand, objects = build_assets(cfg.data, ds)
     pipe = GeometryPipeline(hand, objects, atlas_size=32)
     seqs = ds.sequence_index()
     idx = list(seqs.values())[0]
@@ -149,3 +149,54 @@ def test_cli(tmp_path, capsys):
     assert s["obj_name"] == "soup_can" and s["image"].shape == (3, 32, 32)
     with pytest.raises(ValueError, match="unknown procedural objects"):
         generate_synthetic(SyntheticConfig(objects=("teapot",), **SMALL), str(tmp_path / "x"), progress=False)
+
+
+def test_stored_frames_decode_to_the_rendered_frames(dataset_root):
+    """Rebuilding one test sequence in memory from the package's parts (identity, poses,
+    rendering) gives the stored files: images quantised as ``floor(255 v + 0.5)``, the masks of
+    the renderer's rasterization, the poses, the skin texture."""
+    import cv2
+
+    from hogan.data.synthetic.appearance import sample_identity
+    from hogan.data.synthetic.grasp import sequence_poses
+    from hogan.data.synthetic.render import SyntheticContext, atlas_image, frame_samples, render_frames
+    from hogan.utils.image import to_uint8
+
+    cfg = SyntheticConfig(seed=3, **SMALL)
+    ctx = SyntheticContext(cfg)
+    name = "E0000"
+    rng = np.random.default_rng([cfg.seed] + [ord(c) for c in name])  # the generator's per-sequence seed
+    betas, obj_name, skin, background = sample_identity(ctx, cfg, rng)
+    frames, K = sequence_poses(ctx, cfg, rng, obj_name, betas)
+    img, frag, out = render_frames(ctx, cfg, obj_name, betas, atlas_image(ctx, skin, obj_name), background, K, frames)
+    samples = frame_samples(ctx, obj_name, betas, K, frames, img, frag, out, seq=name)
+    ds = SyntheticDataset(dataset_root, "test")
+    idx = ds.sequence_index()[name]
+    assert len(idx) == len(samples) == SMALL["frames_per_sequence"]
+    for i, want, im in zip(idx, samples, img):
+        got = ds[i]
+        assert torch.equal(got["image"], torch.floor(im.clamp(0, 1) * 255 + 0.5) / 127.5 - 1)
+        assert torch.equal(got["mask_hand"], want["mask_hand"]) and torch.equal(got["mask_obj"], want["mask_obj"])
+        assert got["obj_name"] == obj_name
+        for key in ("hand_pose", "hand_trans", "obj_trans", "hand_joints"):
+            assert torch.equal(got[key], want[key]), key
+        torch.testing.assert_close(got["obj_rot"], want["obj_rot"], atol=1e-5, rtol=0)
+    folder = os.path.join(dataset_root, "test", name)
+    assert np.array_equal(cv2.imread(os.path.join(folder, "skin.png"))[:, :, ::-1], to_uint8(skin, (0, 1)))
+    assert np.array_equal(cv2.imread(os.path.join(folder, "background.png"))[:, :, ::-1], to_uint8(background, (0, 1)))
+
+
+def test_package_keeps_the_names_of_the_former_module():
+    """``hogan.data.synthetic`` became a package; its public names and ``python -m`` still work."""
+    import importlib.util
+
+    import hogan.data.synthetic as syn
+    from hogan.data.synthetic.grasp import GraspSolver
+    from hogan.data.synthetic.render import make_trajectory
+
+    for name in ("SyntheticConfig", "generate_synthetic", "ensure_synthetic", "SyntheticDataset", "default_cache_root",
+                 "make_trajectory", "main", "GENERATOR_VERSION", "SurfaceSDF", "GraspSolver", "make_background",
+                 "make_skin_texture", "SKIN_TONES", "FINGERS"):
+        assert name in syn.__all__ and hasattr(syn, name), name
+    assert syn.GraspSolver is GraspSolver and syn.make_trajectory is make_trajectory
+    assert importlib.util.find_spec("hogan.data.synthetic.__main__") is not None  # python -m hogan.data.synthetic

@@ -5,7 +5,7 @@ import torch
 
 from hogan.render import Fragments, interpolate, interpolate_face_attrs, rasterize, rasterize_naive
 
-DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+from conftest import DEVICES
 
 
 def _compare(verts, faces, size, perspective_correct=True, atol=1e-5):

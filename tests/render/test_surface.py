@@ -5,7 +5,17 @@ import pytest
 import torch
 
 from hogan.render import interpolate_face_attrs, project, rasterize, sample_at
-from hogan.render.surface import AtlasPart, SurfaceAtlas, SurfaceMaps, build_surface_maps
+from hogan.render.atlas import AtlasPart, SurfaceAtlas, face_topology_codes, texture_to_chart
+from hogan.render.surface import (
+    SurfaceMaps,
+    atlas_to_image,
+    build_surface_maps,
+    flow_maps,
+    part_masks,
+    rasterize_posed,
+    source_to_atlas,
+    topology_maps,
+)
 
 H = W = 64
 F_PIX = 300.0
@@ -206,3 +216,137 @@ def test_input_checks(scene):
         AtlasPart(faces=hand.faces, uvs=hand.uvs * 2, face_uvs=hand.face_uvs, num_verts=hand.num_verts)
     with pytest.raises(ValueError, match="texture"):
         SurfaceAtlas(hand, [AtlasPart(obj.faces, obj.uvs, obj.face_uvs, obj.num_verts)])
+
+
+# -- the per-equation functions -------------------------------------------------------------------
+
+def test_part_masks_match_a_naive_loop():
+    g = torch.Generator().manual_seed(0)
+    p2f = torch.randint(-8, 30, (2, 5, 7), generator=g).clamp_min(-1)  # about 1 in 5 empty
+    fh = 11
+    m = part_masks(p2f, fh)
+    for b in range(2):
+        for i in range(5):
+            for j in range(7):
+                f = int(p2f[b, i, j])
+                assert bool(m.hand[b, i, j]) == (0 <= f < fh)
+                assert bool(m.obj[b, i, j]) == (f >= fh)
+                assert bool(m.fg[b, i, j]) == (f != -1)
+    assert m.hand.dtype == torch.bool and m.hand.shape == p2f.shape
+    assert m.hand.any() and m.obj.any() and (~m.fg).any()
+
+
+def test_texture_to_chart_constant_and_linear_textures():
+    size, ht, wt = 8, 12, 20
+    const = torch.tensor([0.2, 0.5, 0.9])[None, :, None, None].expand(2, 3, ht, wt).contiguous()
+    torch.testing.assert_close(texture_to_chart(const, size), const[:, :, :size, :size], atol=1e-6, rtol=0)
+    # A texture linear in its pixel centres: chart texel (x, y) reads it at (x Wt / S, y Ht / S),
+    # all at least half a pixel inside here, where bilinear sampling is exact.
+    yy, xx = torch.meshgrid(torch.arange(ht) + 0.5, torch.arange(wt) + 0.5, indexing="ij")
+    lin = torch.stack([0.03 * xx + 0.01 * yy, -0.02 * yy + 0.5])[None]  # (1, 2, Ht, Wt)
+    cy, cx = torch.meshgrid(torch.arange(size) + 0.5, torch.arange(size) + 0.5, indexing="ij")
+    px, py = cx * wt / size, cy * ht / size
+    want = torch.stack([0.03 * px + 0.01 * py, -0.02 * py + 0.5])[None]
+    got = texture_to_chart(lin, size)
+    assert got.shape == (1, 2, size, size)
+    torch.testing.assert_close(got, want, atol=1e-5, rtol=0)
+    # Chart row 0 is v = 1, i.e. the texture's top row: a top-bright texture stays top-bright.
+    top = torch.zeros(1, 1, 4, 4)
+    top[:, :, 0] = 1.0
+    chart = texture_to_chart(top, 4)
+    assert chart[0, 0, 0].min() == 1.0 and chart[0, 0, 3].max() == 0.0
+
+
+def test_face_topology_codes_and_topology_maps_on_a_hand_built_case():
+    corners = torch.tensor([[[0.0, 0.0], [3.0, 0.0], [0.0, 6.0]],
+                            [[13.0, 3.0], [16.0, 3.0], [16.0, 6.0]]])
+    hand = face_topology_codes(corners[:1], size=6, x_offset=0.0, is_hand=True)
+    obj = face_topology_codes(corners[1:], size=6, x_offset=10.0, is_hand=False)
+    torch.testing.assert_close(hand, torch.tensor([[1 / 6, 2 / 6, 1.0, 0.0]]))
+    torch.testing.assert_close(obj, torch.tensor([[5 / 6, 4 / 6, 0.0, 1.0]]))
+    code = torch.cat([hand, obj])
+    p2f = torch.tensor([[[-1, 0, 1], [1, 1, -1]]])
+    topo = topology_maps(p2f, code)
+    assert topo.shape == (1, 4, 2, 3)
+    want = torch.zeros(1, 4, 2, 3)
+    for (i, j), f in {(0, 1): 0, (0, 2): 1, (1, 0): 1, (1, 1): 1}.items():
+        want[0, :, i, j] = code[f]
+    assert torch.equal(topo, want)
+    th, to = SurfaceMaps.topo_hand(topo), SurfaceMaps.topo_obj(topo)
+    assert torch.equal(th[0, :, 0, 1], torch.tensor([1 / 6, 2 / 6, 1.0])) and (th[0, :, 1] == 0).all()
+    assert torch.equal(to[0, :, 1, 0], torch.tensor([5 / 6, 4 / 6, 1.0])) and (to[0, :, 0, 1] == 0).all()
+
+
+def test_source_to_atlas_projects_each_texel_point(scene):
+    """``T_{u<-s}`` on the hand chart equals the projection of the texel's surface point taken
+    from an independent route (:meth:`SurfaceAtlas.hand_chart_points`), and the chart masks agree
+    with ``F^u``."""
+    atlas, hand, hv, obj, ov = scene
+    verts = atlas.combine_vertices(hv[None], [ov + torch.tensor([1.0, 0.0, 0.0])], torch.tensor([0]))
+    img = torch.rand(1, 3, H, W, generator=torch.Generator().manual_seed(1)) * 2 - 1
+    frag = rasterize_posed(atlas, verts, K_of(), (H, W))
+    tex = source_to_atlas(atlas, verts, K_of(), frag, img, torch.tensor([0]), fill_value=-0.5)
+    s = atlas.size
+    pts, mask = atlas.hand_chart_points(hv)
+    want = project(pts[mask][None], K_of())[0, :, :2]
+    torch.testing.assert_close(tex.uv_to_src[0, :, :s][mask], want, atol=1e-4, rtol=0)
+    assert torch.equal(tex.uv_mask[0, 0] > 0, atlas.face_index_map(0) >= 0)
+    # The hand faces the camera, nothing hides it: every hand texel is visible and holds the
+    # source colour at its projection (not the fill value).
+    vis = tex.uv_visible[0, 0, :, :s][mask]
+    assert vis.mean() > 0.95
+    colour = sample_at(img, want[None, :, None, :])[0, :, :, 0]
+    torch.testing.assert_close(tex.texture_u[0, :, :, :s][:, mask][:, vis > 0], colour[:, vis > 0], atol=1e-5, rtol=0)
+    assert (tex.texture_u[0, :, :, :s][:, mask][:, vis == 0] == -0.5).all()
+
+
+def test_atlas_to_image_interpolates_corner_positions_and_samples_the_texture(scene):
+    atlas, hand, hv, obj, ov = scene
+    verts = atlas.combine_vertices(hv[None], [ov], torch.tensor([0]))
+    frag = rasterize_posed(atlas, verts, K_of(), (H, W))
+    # A texture linear in atlas pixel coordinates: Eq. 5 must give back T_{t<-u} (Eq. 4).
+    yy, xx = torch.meshgrid(torch.arange(atlas.size) + 0.5, torch.arange(atlas.width) + 0.5, indexing="ij")
+    tex = torch.stack([xx / atlas.width, yy / atlas.size])[None]
+    out = atlas_to_image(atlas, frag, tex)
+    want_uv = interpolate_face_attrs(frag, atlas.face_corner_uv)  # independent interpolation
+    torch.testing.assert_close(out.to_uv, want_uv, atol=1e-4, rtol=0)
+    fg = frag.pix_to_face[0] >= 0
+    inner = (out.to_uv[0, ..., 0] > 1) & (out.to_uv[0, ..., 0] < atlas.width - 1) & \
+        (out.to_uv[0, ..., 1] > 1) & (out.to_uv[0, ..., 1] < atlas.size - 1) & fg
+    assert inner.sum() > 200
+    torch.testing.assert_close(out.image[0, 0][inner], out.to_uv[0, ..., 0][inner] / atlas.width, atol=1e-5, rtol=0)
+    torch.testing.assert_close(out.image[0, 1][inner], out.to_uv[0, ..., 1][inner] / atlas.size, atol=1e-5, rtol=0)
+    assert (out.image[0][:, ~fg] == 0).all() and (out.to_uv[0][~fg] == 0).all()
+    m = part_masks(frag.pix_to_face, atlas.num_hand_faces)
+    assert torch.equal(out.mask_hand[:, 0] > 0, m.hand) and torch.equal(out.mask_obj[:, 0] > 0, m.obj)
+
+
+def test_flow_maps_vanish_for_an_unchanged_pose(scene):
+    atlas, hand, hv, obj, ov = scene
+    verts = atlas.combine_vertices(hv[None], [ov], torch.tensor([0]))
+    frag = rasterize_posed(atlas, verts, K_of(), (H, W))
+    flow = flow_maps(atlas, verts, K_of(), frag, frag)
+    m = part_masks(frag.pix_to_face, atlas.num_hand_faces)
+    assert flow.flow_src_from_tgt.abs().max() < 1e-3
+    assert torch.equal(flow.tgt_visible[:, 0] > 0, m.fg)  # every seen point is seen where it is
+    assert torch.equal(flow.flow_valid[:, 0] > 0, m.hand)
+
+
+def test_atlas_image_lays_out_hand_gap_and_object_chart(scene):
+    atlas, *_ = scene
+    s, g = atlas.size, atlas.gap
+    skin = torch.rand(3, s, s, generator=torch.Generator().manual_seed(2))
+    img = atlas.atlas_image(skin, 0)
+    assert img.shape == (3, s, atlas.width)
+    assert torch.equal(img[:, :, :s], skin) and (img[:, :, s:s + g] == 0).all()
+    assert torch.equal(img[:, :, s + g:], (atlas.chart_textures[0] + 1) / 2)
+    with pytest.raises(ValueError, match="obj_idx"):
+        atlas.atlas_image(skin, 1)
+
+
+def test_atlas_parts_live_in_the_render_layer():
+    import hogan.pipeline
+    import hogan.render.atlas as atlas_mod
+
+    assert hogan.pipeline.hand_atlas_part is atlas_mod.hand_atlas_part
+    assert hogan.pipeline.object_atlas_part is atlas_mod.object_atlas_part

@@ -6,9 +6,10 @@ import sys
 
 import pytest
 import torch
+import yaml
 
 from hogan.training import EpochSampler, NonFiniteLossError, Trainer, load_config, lr_at
-from hogan.training.config import ExperimentConfig, apply_overrides
+from hogan.config import ExperimentConfig, apply_overrides
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 TINY = os.path.join(ROOT, "configs", "synthetic_tiny.yaml")
@@ -65,13 +66,13 @@ def test_config_rejects_unknown_keys_and_lists_valid_ones():
 
 
 def test_data_config_geometry_options():
-    from hogan.training.config import DataConfig
+    from hogan.config import DataConfig
 
-    official = DataConfig().pipeline_kwargs()
-    assert official == dict(atlas_size=128, bg_dilate=9, bg_known="union", hole_fill="push_pull", hand_fill="constant",
-                            inpaint_radius=5.0)
-    syn = load_config(os.path.join(ROOT, "configs", "synthetic.yaml")).data.pipeline_kwargs()
-    assert (syn["bg_dilate"], syn["bg_known"], syn["hole_fill"], syn["hand_fill"]) == (1, "source", "telea", "telea")
+    d = DataConfig()
+    assert (d.atlas_size, d.bg_dilate, d.bg_known, d.hole_fill, d.hand_fill, d.inpaint_radius) == \
+        (128, 9, "union", "push_pull", "constant", 5.0)                    # the official forms
+    syn = load_config(os.path.join(ROOT, "configs", "synthetic.yaml")).data
+    assert (syn.bg_dilate, syn.bg_known, syn.hole_fill, syn.hand_fill) == (1, "source", "telea", "telea")
     for key, value in (("bg_known", "both"), ("hole_fill", "lama"), ("hand_fill", "grey"), ("inpaint_radius", 0)):
         with pytest.raises(ValueError, match=f"data.{key}"):
             DataConfig(**{key: value})
@@ -100,23 +101,40 @@ def test_resume_is_exact(cache, tmp_path):
     assert any(not torch.equal(x, y) for x, y in zip(a.G.state_dict().values(), d.G.state_dict().values()))
 
 
+def _as_format_1(ck, generator_config=True):
+    """A format-2 checkpoint payload rewritten as version 1 wrote it: the experiment config plus a
+    second, resolved ``generator_config``."""
+    old = dict(ck, format_version=1)
+    old["config"] = {**ck["config"], "model": {k: dict(v) for k, v in ck["config"]["model"].items()}}
+    if generator_config:
+        old["generator_config"] = dict(ck["config"]["model"]["generator"])
+    return old
+
+
 def test_resume_refuses_a_generator_this_version_builds_differently(cache, tmp_path):
-    """A checkpoint written before a generator field existed resolves that field to the dataclass
-    default; when the preset now sets it otherwise, resuming names the override that restores it."""
+    """A format-1 checkpoint written before a generator field existed resolves that field to the
+    dataclass default; when the preset now sets it otherwise, resuming names the override that
+    restores it (and the conversion it went through)."""
     cfg = tiny(tmp_path / "r", "train.max_steps=2", "train.ckpt_every=1")
     Trainer(cfg, progress=False).fit(stop_after=1)
     ckdir = tmp_path / "r" / "checkpoints"
     path = ckdir / json.load(open(ckdir / "latest.json"))["file"]
     ck = torch.load(path, map_location="cpu", weights_only=False)
-    assert ck["generator_config"]["refine_coarse"] is True      # the cpu preset's value
-    del ck["generator_config"]["refine_coarse"]                  # as written by an older version
-    torch.save(ck, path)
-    with pytest.raises(ValueError, match="refine_coarse: False then, True now.*model.generator.refine_coarse=false"):
+    assert ck["format_version"] == 2 and "generator_config" not in ck
+    assert ck["config"]["model"]["generator"]["refine_coarse"] is True      # the cpu preset's value, resolved
+    old = _as_format_1(ck)
+    torch.save(old, path)
+    resumed = Trainer(cfg, resume="latest", progress=False)                 # an unchanged format-1 file resumes
+    assert resumed.state.step == 1
+    del old["generator_config"]["refine_coarse"]                            # as written by an older version
+    torch.save(old, path)
+    with pytest.raises(ValueError, match="converted from format 1.*refine_coarse: False then, True now.*"
+                                         "model.generator.refine_coarse=false"):
         Trainer(cfg, resume="latest", progress=False)
     # Older still: no resolved generator config at all, and weights of another layout.
-    del ck["generator_config"]
-    del ck["generator"]["fusion.prior_gain"]
-    torch.save(ck, path)
+    del old["generator_config"]
+    del old["generator"]["fusion.prior_gain"]
+    torch.save(old, path)
     with pytest.raises(ValueError, match="weights do not fit.*missing \\['fusion.prior_gain'\\]"):
         Trainer(cfg, resume="latest", progress=False)
 
@@ -135,23 +153,33 @@ def test_run_outputs_checkpoint_format_and_export(cache, tmp_path):
     for key in ("format_version", "config", "step", "epoch", "pos", "generator", "discriminator", "opt_g", "opt_d", "rng"):
         assert key in ck
     assert ck["step"] == 3 and ck["config"]["train"]["max_steps"] == 3
-    from hogan.training.export import load_export
+    from hogan.training.checkpoint import convert_file, load_export, read_payload
 
+    assert ck["format_version"] == 2 and yaml.safe_load(open(out / "config.yaml")) == ck["config"]
+    assert ck["config"]["model"]["generator"]["base_channels"] == 8         # the preset, resolved
     gen, info = load_export(str(out / "export.pt"))
+    assert info["config"] == ck["config"] and info["objects"] == tr.pipeline.object_names
     batch = tr._last[1]
     with torch.no_grad():
         want = tr.G.eval()(batch).image
         got = gen(batch).image
     assert (want - got).abs().max() < 5e-3  # the export is float16
-    # A training checkpoint loads with the generator config it recorded, not the one its
-    # experiment config would resolve to now (here edited to another sampler).
-    ck["config"]["model"]["generator"]["sampler"] = "none"
+    # A format-1 checkpoint loads with the generator config it recorded, not the one its experiment
+    # config would resolve to now (here edited to another sampler); converting it keeps that.
+    old = _as_format_1(ck)
+    old["config"]["model"]["generator"]["sampler"] = "none"
     edited = tmp_path / "edited.pt"
-    torch.save(ck, edited)
+    torch.save(old, edited)
     gen_ck, _ = load_export(str(edited))
-    assert gen_ck.config.sampler == ck["generator_config"]["sampler"] == "attention"
+    assert gen_ck.config.sampler == old["generator_config"]["sampler"] == "attention"
     with torch.no_grad():
         torch.testing.assert_close(gen_ck(batch).image, tr.G(batch).image)
+    convert_file(str(edited), str(tmp_path / "converted.pt"))
+    new = read_payload(str(tmp_path / "converted.pt"))
+    assert new["format_version"] == 2 and new["config"]["model"]["generator"] == ck["config"]["model"]["generator"]
+    with pytest.raises(ValueError, match="format version 7"):
+        torch.save(dict(ck, format_version=7), tmp_path / "future.pt")
+        load_export(str(tmp_path / "future.pt"))
     with pytest.raises(FileNotFoundError, match="no checkpoint"):
         Trainer(tiny(tmp_path / "empty"), resume="latest", progress=False)
 

@@ -1,0 +1,282 @@
+"""The experiment config: one YAML file of typed sections, resolved at load time, with CLI overrides.
+
+``python train.py --config configs/synthetic.yaml train.max_steps=200 model.generator.sampler=bilinear``
+
+Sections: ``data`` (:class:`DataConfig`), ``model`` (:class:`ModelConfig`: the typed
+:class:`~hogan.models.config.GeneratorConfig` and :class:`~hogan.models.config.DiscriminatorConfig`),
+``loss`` (:class:`~hogan.losses.objective.LossConfig`), ``optim`` (:class:`OptimConfig`) and ``train``
+(:class:`TrainConfig`). Loading *resolves* everything once: a ``preset`` key is expanded into every
+field of the preset, the dataset's keyword arguments (``data.args``) are completed with the
+dataset's defaults, so :meth:`ExperimentConfig.to_dict` (written as a run's ``config.yaml`` and
+into every checkpoint) holds every resolved field, once, and reloading it builds the same thing.
+Unknown keys (in the file or in an override) are errors that list the valid keys.
+
+Layer: this module composes the data, models and losses configs and sits beside
+:mod:`hogan.pipeline`; inference and training import it, it imports neither.
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
+
+import yaml
+
+from hogan.losses.objective import LossConfig
+from hogan.models.config import DiscriminatorConfig, GeneratorConfig
+from hogan.utils.config import config_from_dict
+
+__all__ = ["DataConfig", "ModelConfig", "OptimConfig", "TrainConfig", "ExperimentConfig", "load_config",
+           "apply_overrides"]
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """Which dataset, at which size, and how the geometry is built.
+
+    Attributes:
+        name: registry name (``synthetic`` | ``ho3d`` | ``dexycb``).
+        args: keyword arguments of the dataset class (e.g. ``seed`` or ``root``; the split is set
+            by the caller). For ``synthetic`` these are :class:`hogan.data.synthetic.SyntheticConfig`
+            fields plus ``root`` / ``cache_root``. Resolved on construction
+            (:func:`hogan.data.factory.resolve_dataset_args`): every argument the dataset takes,
+            with its default where not given, and ``image_size`` from this config.
+        image_size: image side; must agree with the dataset.
+        hand_model: ``procedural`` or a MANO path (file or folder) for real data.
+        objects: object names for the surface atlas (empty: every object of the dataset).
+        ycb_root: YCB models root for real data (else ``$HOGAN_YCB_ROOT``).
+        obj_max_faces: face budget of object meshes in the atlas.
+        atlas_size: chart side of the unified surface space.
+        bg_dilate: seam band (odd kernel, pixels) by which silhouettes are dilated when masking
+            the known background; 1 = none (exact masks, the synthetic set).
+        bg_known, hole_fill, hand_fill, inpaint_radius: how the geometry pipeline makes the known
+            background mask, the hole's first guess and the hand's unseen texels (see
+            :class:`hogan.pipeline.GeometryPipeline`, built from this config by
+            :meth:`~hogan.pipeline.GeometryPipeline.from_config`); the defaults are the official forms.
+        num_workers: DataLoader workers.
+        repeats: pairs drawn per frame and epoch.
+    """
+
+    name: str = "synthetic"
+    args: Dict[str, Any] = field(default_factory=dict)
+    image_size: int = 128
+    hand_model: str = "procedural"
+    objects: Tuple[str, ...] = ()
+    ycb_root: Optional[str] = None
+    obj_max_faces: int = 2000
+    atlas_size: int = 128
+    bg_dilate: int = 9
+    bg_known: str = "union"
+    hole_fill: str = "push_pull"
+    hand_fill: str = "constant"
+    inpaint_radius: float = 5.0
+    num_workers: int = 0
+    repeats: int = 1
+
+    def __post_init__(self):
+        object.__setattr__(self, "objects", tuple(self.objects))
+        if not isinstance(self.args, Mapping):
+            raise TypeError(f"data.args must be a mapping of dataset keyword arguments, got {type(self.args).__name__}")
+        if self.image_size < 16:
+            raise ValueError(f"data.image_size must be >= 16, got {self.image_size}")
+        if self.bg_dilate < 1 or self.bg_dilate % 2 == 0:
+            raise ValueError(f"data.bg_dilate must be a positive odd number, got {self.bg_dilate}")
+        if self.num_workers < 0 or self.repeats < 1:
+            raise ValueError("data.num_workers must be >= 0 and data.repeats >= 1")
+        from hogan.pipeline import BG_KNOWN, HAND_FILLS, HOLE_FILLS
+
+        for name, allowed in (("bg_known", BG_KNOWN), ("hole_fill", HOLE_FILLS), ("hand_fill", HAND_FILLS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"data.{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if not (isinstance(self.inpaint_radius, (int, float)) and self.inpaint_radius > 0):
+            raise ValueError(f"data.inpaint_radius must be a positive number, got {self.inpaint_radius!r}")
+        from hogan.data.factory import resolve_dataset_args
+
+        object.__setattr__(self, "args", resolve_dataset_args(self.name, self.args, self.image_size))
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """The generator and discriminator configs, typed and resolved.
+
+    In a YAML file or a dict each is a mapping of fields, where a ``preset`` key (``paper`` |
+    ``cpu``) selects the starting widths (:meth:`GeneratorConfig.from_dict`); once loaded they are
+    the dataclasses themselves, and :meth:`ExperimentConfig.to_dict` writes every field.
+    """
+
+    generator: GeneratorConfig = field(default_factory=lambda: GeneratorConfig.preset("cpu"))
+    discriminator: DiscriminatorConfig = field(default_factory=lambda: DiscriminatorConfig.preset("cpu"))
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> "ModelConfig":
+        """From ``{"generator": {...}, "discriminator": {...}}`` (either may be missing: the ``cpu`` preset)."""
+        if not isinstance(values, Mapping):
+            raise TypeError(f"model must be a mapping, got {type(values).__name__}")
+        unknown = sorted(set(values) - {"generator", "discriminator"})
+        if unknown:
+            raise ValueError(f"unknown config keys {[f'model.{k}' for k in unknown]}; valid keys of model: "
+                             f"['generator', 'discriminator']")
+        out = {}
+        for name, kind in (("generator", GeneratorConfig), ("discriminator", DiscriminatorConfig)):
+            value = values.get(name)
+            if value is None:
+                value = {"preset": "cpu"}
+            if isinstance(value, kind):
+                out[name] = value
+            elif isinstance(value, Mapping):
+                out[name] = kind.from_dict(value)
+            else:
+                raise TypeError(f"model.{name} must be a mapping of {kind.__name__} fields, got {type(value).__name__}")
+        return cls(**out)
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    """Adam for G and D and the learning-rate schedule (paper: 2e-4, 30 epochs, 15 constant then
+    linear decay to 2e-6, batch 8).
+
+    Attributes:
+        lr, betas: Adam settings of both networks.
+        batch_size: per process.
+        epochs: training length when ``train.max_steps`` is not set.
+        decay_start: fraction of training after which the lr decays linearly to ``final_lr``
+            (0.5 = epoch 15 of 30).
+        final_lr: lr at the end of training.
+    """
+
+    lr: float = 2e-4
+    betas: Tuple[float, float] = (0.5, 0.999)
+    batch_size: int = 8
+    epochs: int = 30
+    decay_start: float = 0.5
+    final_lr: float = 2e-6
+
+    def __post_init__(self):
+        object.__setattr__(self, "betas", tuple(float(b) for b in self.betas))
+        if self.lr <= 0 or self.final_lr < 0 or self.batch_size < 1 or self.epochs < 1:
+            raise ValueError("optim: lr > 0, final_lr >= 0, batch_size >= 1 and epochs >= 1 are required")
+        if not 0.0 <= self.decay_start <= 1.0:
+            raise ValueError(f"optim.decay_start must be in [0, 1], got {self.decay_start}")
+        if len(self.betas) != 2:
+            raise ValueError(f"optim.betas must have two values, got {self.betas}")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Run control.
+
+    Attributes:
+        out_dir: run folder (checkpoints, samples, stats.jsonl, config.yaml, export.pt).
+        seed: seed of initialisation, data order and pairs.
+        max_steps: stop after this many optimisation steps (overrides ``optim.epochs``).
+        log_every: steps between console status lines / ``stats.jsonl`` records.
+        sample_every: steps between PNG sample grids (0 = never).
+        ckpt_every: steps between checkpoints (a final one is always written).
+        keep_last: checkpoints kept on disk.
+        device: ``auto`` (CUDA when available), ``cpu``, ``cuda``, ``cuda:1`` ...
+        amp: mixed precision on CUDA (bfloat16 autocast); ignored on the CPU.
+        tensorboard: also write TensorBoard scalars (needs the ``tensorboard`` package).
+        deterministic: ``torch.use_deterministic_algorithms`` (warn-only) and no cuDNN benchmark.
+        export_half: store the exported inference generator in float16.
+    """
+
+    out_dir: str = "runs/synthetic"
+    seed: int = 0
+    max_steps: Optional[int] = None
+    log_every: int = 10
+    sample_every: int = 200
+    ckpt_every: int = 500
+    keep_last: int = 3
+    device: str = "auto"
+    amp: bool = True
+    tensorboard: bool = False
+    deterministic: bool = True
+    export_half: bool = True
+
+    def __post_init__(self):
+        if self.max_steps is not None and self.max_steps < 1:
+            raise ValueError(f"train.max_steps must be >= 1, got {self.max_steps}")
+        if self.log_every < 1 or self.ckpt_every < 1 or self.keep_last < 1 or self.sample_every < 0:
+            raise ValueError("train.log_every, ckpt_every, keep_last must be >= 1 and sample_every >= 0")
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """The whole experiment: ``data``, ``model``, ``loss``, ``optim``, ``train`` (all typed, resolved)."""
+
+    data: DataConfig = field(default_factory=DataConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> "ExperimentConfig":
+        """From nested mappings (a YAML file's content, a checkpoint's ``config``); missing sections
+        and keys take their defaults, presets are expanded, unknown keys are errors."""
+        values = dict(values or {})
+        valid = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(values) - set(valid))
+        if unknown:
+            raise ValueError(f"unknown config sections {unknown}; valid sections: {valid}")
+        return cls(
+            data=config_from_dict(DataConfig, values.get("data") or {}, "data"),
+            model=ModelConfig.from_dict(values.get("model") or {}),
+            loss=LossConfig.from_dict(values.get("loss") or {}),
+            optim=config_from_dict(OptimConfig, values.get("optim") or {}, "optim"),
+            train=config_from_dict(TrainConfig, values.get("train") or {}, "train"),
+        )
+
+    def to_dict(self) -> Dict[str, Any]:
+        """Every resolved field as plain YAML / JSON types (tuples become lists)."""
+        def plain(x):
+            if dataclasses.is_dataclass(x):
+                return {f.name: plain(getattr(x, f.name)) for f in dataclasses.fields(x)}
+            if isinstance(x, (tuple, list)):
+                return [plain(v) for v in x]
+            if isinstance(x, dict):
+                return {k: plain(v) for k, v in x.items()}
+            return x
+        return plain(self)
+
+    def to_yaml(self) -> str:
+        return yaml.safe_dump(self.to_dict(), sort_keys=False)
+
+
+def apply_overrides(values: Dict[str, Any], overrides: Sequence[str]) -> Dict[str, Any]:
+    """Apply ``a.b.c=value`` overrides (values parsed as YAML) to a nested dict (copied).
+
+    Any key is accepted here; the final :meth:`ExperimentConfig.from_dict` rejects invalid ones with
+    the valid list.
+    """
+    out = copy.deepcopy(values)
+    for item in overrides:
+        if "=" not in item:
+            raise ValueError(f"override {item!r} must look like key.subkey=value")
+        key, text = item.split("=", 1)
+        parts = [p for p in key.strip().split(".") if p]
+        if not parts:
+            raise ValueError(f"override {item!r} has an empty key")
+        node = out
+        for p in parts[:-1]:
+            nxt = node.get(p)
+            if nxt is None:
+                nxt = node[p] = {}
+            if not isinstance(nxt, dict):
+                raise ValueError(f"override {item!r}: {p!r} is not a section")
+            node = nxt
+        node[parts[-1]] = yaml.safe_load(text)
+    return out
+
+
+def load_config(path: Optional[str], overrides: Sequence[str] = ()) -> ExperimentConfig:
+    """Read a YAML experiment file (or the defaults when ``path`` is None) and apply overrides."""
+    values: Dict[str, Any] = {}
+    if path is not None:
+        try:
+            with open(path) as fh:
+                values = yaml.safe_load(fh) or {}
+        except FileNotFoundError:
+            raise FileNotFoundError(f"config file {path} not found (shipped configs are in configs/)") from None
+    return ExperimentConfig.from_dict(apply_overrides(values, overrides))
