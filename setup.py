@@ -16,6 +16,7 @@ setup(
         "trimesh>=4.0",
         "opencv-python-headless>=4.8",
         "lpips>=0.1.4",
+        "pytorch-fid>=0.3.0,<0.4",
         "pyyaml>=6.0",
         "tqdm>=4.60",
         "pillow>=9.0",

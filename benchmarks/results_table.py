@@ -5,9 +5,10 @@ python benchmarks/results_table.py --hogan assets/hogan_synthetic.pt \
     --variant single-stream=runs/syn_single/export.pt --seeds default 1 --out results
 
 For every model (and the ``coarse`` / ``classical`` / ``copy_source`` baselines) and every seed it
-runs ``test.py`` (``default`` = the dataset's fixed pair list; an integer = a new test split
-generated with that seed) and collects ``metrics.json``. Writes ``<out>/table.md`` (the image
-metrics, then the pooled PSNR per region, see :mod:`hogan.metrics.regions`) and ``<out>/table.json``.
+runs :func:`hogan.apps.evaluation.run_test` (what ``test.py`` runs; ``default`` = the dataset's fixed
+pair list; an integer = a new test split generated with that seed) and collects ``metrics.json``.
+Writes ``<out>/table.md`` (the image metrics, then the pooled PSNR per region, see
+:mod:`hogan.metrics.regions`) and ``<out>/table.json``.
 ``--reuse`` keeps an existing ``metrics.json`` of the same method, checkpoint file and pair count
 instead of re-running it (to add rows to a table).
 """
@@ -16,7 +17,6 @@ import json
 import os
 import sys
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 COLS = ("psnr", "ssim", "psnr_fg", "ssim_fg", "l1", "lpips", "fid")
 REGION_COLS = ("fg_visible", "hand_unseen", "object_unseen", "hole", "known_bg")
 
@@ -31,8 +31,7 @@ def _matches(path: str, method: str, ckpt: str, num_pairs) -> bool:
 
 
 def main(argv=None) -> int:
-    sys.path.insert(0, ROOT)
-    import test as test_script
+    from hogan.apps.evaluation import run_test
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--hogan", required=True, help="the main HOGAN model (export.pt)")
@@ -52,14 +51,10 @@ def main(argv=None) -> int:
         for label, method, ckpt in rows:
             slug = "".join(ch if ch.isalnum() else "_" for ch in label.lower()).strip("_")
             out = os.path.join(args.out, f"{slug}_seed-{seed}")
-            cmd = ["--checkpoint", ckpt, "--out", out, "--method", method, "--no-images"]
-            if seed != "default":
-                cmd += ["--seed", str(seed)]
-            if args.num_pairs:
-                cmd += ["--num-pairs", str(args.num_pairs)]
             path = os.path.join(out, "metrics.json")
             if not (args.reuse and _matches(path, method, ckpt, args.num_pairs)):
-                test_script.main(cmd)
+                run_test(ckpt, out, method=method, seed=None if seed == "default" else int(seed),
+                         num_pairs=args.num_pairs or None, write_images=False)
             m = json.load(open(path))
             table.append({"model": label, "seed": seed, "protocol": m["protocol"], **m["metrics"],
                           "regions": m.get("regions", {}), "period2_energy": m.get("period2_energy"),

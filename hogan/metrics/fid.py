@@ -1,21 +1,19 @@
 """Fréchet Inception Distance with the standard pytorch-fid InceptionV3 (2048-d pool3 features).
 
 The network is the TensorFlow FID Inception graph (``inception-2015-12-05``) ported to PyTorch and
-published by pytorch-fid as ``pt_inception-2015-12-05-6726825d.pth``. Its layout is torchvision's
-``Inception3`` with 1008 output classes and no auxiliary head, except for the pooling branches of
-the Inception blocks, which follow the TensorFlow graph:
+published by pytorch-fid as ``pt_inception-2015-12-05-6726825d.pth``. Its Inception blocks are
+pytorch-fid's own (:mod:`pytorch_fid.inception`, the ``pytorch-fid`` package): torchvision's
+``Inception3`` with 1008 output classes and no auxiliary head, whose pooling branches follow the
+TensorFlow graph (border-aware average pooling; 3x3 *max* pooling in ``Mixed_7c``). pytorch-fid's
+own constructor downloads the weights from the internet; here the network is built without weights
+and the file resolved by :func:`hogan.utils.weights.resolve_weights` is loaded strictly.
 
-- ``Mixed_5b..5d`` (A), ``Mixed_6b..6e`` (C) and ``Mixed_7b`` (E): 3x3 average pooling whose border
-  windows average only the pixels inside the image (``count_include_pad=False``);
-- ``Mixed_7c`` (E): 3x3 *max* pooling (an oddity of the TF graph, kept so numbers match).
-
-Inputs ``(B, 3, H, W)`` in ``[0, 1]`` are resized to 299x299 bilinearly (``align_corners=False``,
-no antialiasing) and mapped to ``[-1, 1]``; features are the global average of ``Mixed_7c``.
-
-Weights come only from :func:`hogan.utils.weights.resolve_weights`; without them
-:class:`~hogan.utils.weights.WeightsUnavailable` is raised and no FID is computed. Statistics are
-accumulated in float64, and reference statistics can be cached on disk under a hash of the
-evaluation protocol.
+What this module adds is the evaluation protocol around that network: inputs ``(B, 3, H, W)`` in
+``[0, 1]`` are checked, resized to 299x299 bilinearly (``align_corners=False``, no antialiasing)
+and mapped to ``[-1, 1]``; features are the global average of ``Mixed_7c``; statistics are
+accumulated in float64; the Fréchet distance; and reference statistics cached on disk under a hash
+of the evaluation protocol. Without the weight file :class:`~hogan.utils.weights.WeightsUnavailable`
+is raised and no FID is computed.
 """
 from __future__ import annotations
 
@@ -38,7 +36,7 @@ from hogan.utils.weights import resolve_weights
 
 __all__ = [
     "FID_WEIGHTS_FILE", "FID_FEATURE_DIM", "FID_INPUT_SIZE", "FID_EXTRACTOR_ID",
-    "FIDInceptionA", "FIDInceptionC", "FIDInceptionE", "FIDInceptionV3",
+    "FIDInceptionV3",
     "fid_inception_from_state_dict", "load_fid_inception",
     "frechet_distance", "FeatureStats",
     "protocol_hash", "stats_cache_path", "save_stats", "load_stats", "cached_reference_stats",
@@ -52,85 +50,36 @@ FID_NUM_CLASSES = 1008
 FID_EXTRACTOR_ID = f"pytorch-fid-inception-v3/pool3/{FID_INPUT_SIZE}-bilinear/{FID_WEIGHTS_FILE}"
 
 
-def _avg_pool_tf(x: torch.Tensor) -> torch.Tensor:
-    # TF's SAME average pooling divides border windows by the number of real pixels.
-    return F.avg_pool2d(x, kernel_size=3, stride=1, padding=1, count_include_pad=False)
-
-
-class FIDInceptionA(tv_inception.InceptionA):
-    """torchvision's ``InceptionA`` with TF-style average pooling; same parameters and key names."""
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        b1 = self.branch1x1(x)
-        b5 = self.branch5x5_2(self.branch5x5_1(x))
-        b3 = self.branch3x3dbl_3(self.branch3x3dbl_2(self.branch3x3dbl_1(x)))
-        bp = self.branch_pool(_avg_pool_tf(x))
-        return torch.cat([b1, b5, b3, bp], 1)
-
-
-class FIDInceptionC(tv_inception.InceptionC):
-    """torchvision's ``InceptionC`` with TF-style average pooling; same parameters and key names."""
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        b1 = self.branch1x1(x)
-        b7 = self.branch7x7_3(self.branch7x7_2(self.branch7x7_1(x)))
-        bd = self.branch7x7dbl_1(x)
-        bd = self.branch7x7dbl_5(self.branch7x7dbl_4(self.branch7x7dbl_3(self.branch7x7dbl_2(bd))))
-        bp = self.branch_pool(_avg_pool_tf(x))
-        return torch.cat([b1, b7, bd, bp], 1)
-
-
-class FIDInceptionE(tv_inception.InceptionE):
-    """torchvision's ``InceptionE`` with the FID graph's pooling branch.
-
-    Args:
-        in_channels: input channels (1280 for ``Mixed_7b``, 2048 for ``Mixed_7c``).
-        pool: ``"avg"`` (TF-style average, ``Mixed_7b``) or ``"max"`` (``Mixed_7c``).
-    """
-
-    def __init__(self, in_channels: int, pool: str):
-        super().__init__(in_channels)
-        if pool not in ("avg", "max"):
-            raise ValueError(f"pool must be 'avg' or 'max', got {pool!r}")
-        self.pool = pool
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        b1 = self.branch1x1(x)
-        b3 = self.branch3x3_1(x)
-        b3 = torch.cat([self.branch3x3_2a(b3), self.branch3x3_2b(b3)], 1)
-        bd = self.branch3x3dbl_2(self.branch3x3dbl_1(x))
-        bd = torch.cat([self.branch3x3dbl_3a(bd), self.branch3x3dbl_3b(bd)], 1)
-        if self.pool == "avg":
-            pooled = _avg_pool_tf(x)
-        else:
-            pooled = F.max_pool2d(x, kernel_size=3, stride=1, padding=1)
-        bp = self.branch_pool(pooled)
-        return torch.cat([b1, b3, bd, bp], 1)
-
-
 class FIDInceptionV3(tv_inception.Inception3):
     """The FID InceptionV3 feature extractor; parameters are randomly initialised until loaded.
 
-    Its state-dict keys are exactly those of the pytorch-fid weight file (torchvision ``Inception3``
-    names, 1008 classes, no ``AuxLogits``). Use :func:`load_fid_inception` to get a usable network.
-    ``forward`` maps ``(B, 3, H, W)`` float in ``[0, 1]`` (any size) to ``(B, feature_dim)`` float32
-    pool3 features, ``feature_dim = 2048``.
+    torchvision's ``Inception3`` (1008 classes, no ``AuxLogits``) with the Inception blocks that
+    pytorch-fid patches to follow the TensorFlow graph (:mod:`pytorch_fid.inception`):
+    ``FIDInceptionA`` (``Mixed_5b..5d``), ``FIDInceptionC`` (``Mixed_6b..6e``), ``FIDInceptionE_1``
+    (``Mixed_7b``) and ``FIDInceptionE_2`` (``Mixed_7c``). This is the network
+    ``pytorch_fid.inception.fid_inception_v3()`` builds, without its download: its state-dict keys
+    are exactly those of the pytorch-fid weight file. Use :func:`load_fid_inception` to get a usable
+    network. ``forward`` maps ``(B, 3, H, W)`` float in ``[0, 1]`` (any size) to
+    ``(B, feature_dim)`` float32 pool3 features, ``feature_dim = 2048``.
     """
 
     feature_dim = FID_FEATURE_DIM
 
     def __init__(self):
+        # Imported here so that a run without the weight file never needs the package.
+        from pytorch_fid import inception as pf
+
         super().__init__(num_classes=FID_NUM_CLASSES, aux_logits=False, transform_input=False,
                          init_weights=False)
-        self.Mixed_5b = FIDInceptionA(192, pool_features=32)
-        self.Mixed_5c = FIDInceptionA(256, pool_features=64)
-        self.Mixed_5d = FIDInceptionA(288, pool_features=64)
-        self.Mixed_6b = FIDInceptionC(768, channels_7x7=128)
-        self.Mixed_6c = FIDInceptionC(768, channels_7x7=160)
-        self.Mixed_6d = FIDInceptionC(768, channels_7x7=160)
-        self.Mixed_6e = FIDInceptionC(768, channels_7x7=192)
-        self.Mixed_7b = FIDInceptionE(1280, pool="avg")
-        self.Mixed_7c = FIDInceptionE(2048, pool="max")
+        self.Mixed_5b = pf.FIDInceptionA(192, pool_features=32)
+        self.Mixed_5c = pf.FIDInceptionA(256, pool_features=64)
+        self.Mixed_5d = pf.FIDInceptionA(288, pool_features=64)
+        self.Mixed_6b = pf.FIDInceptionC(768, channels_7x7=128)
+        self.Mixed_6c = pf.FIDInceptionC(768, channels_7x7=160)
+        self.Mixed_6d = pf.FIDInceptionC(768, channels_7x7=160)
+        self.Mixed_6e = pf.FIDInceptionC(768, channels_7x7=192)
+        self.Mixed_7b = pf.FIDInceptionE_1(1280)
+        self.Mixed_7c = pf.FIDInceptionE_2(2048)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
         check_tensor(images, "images", (None, 3, None, None), dtype="float")

@@ -15,7 +15,7 @@ from typing import Optional, Tuple
 import torch
 import torch.nn.functional as F
 
-from hogan.utils.checks import check_tensor
+from hogan.utils.checks import check_binary, check_tensor
 
 __all__ = [
     "SSIM_WINDOW", "SSIM_SIGMA", "SSIM_K1", "SSIM_K2",
@@ -59,8 +59,7 @@ def check_images(
     if mask is not None:
         check_tensor(mask, "mask", ("B", 1, "H", "W"), dtype=(torch.bool, torch.float16, torch.bfloat16,
                                                                torch.float32, torch.float64), dims=dims)
-        if mask.dtype != torch.bool and not ((mask == 0) | (mask == 1)).all():
-            raise ValueError("mask must contain only 0 and 1")
+        check_binary(mask, "mask")
 
 
 def _masked_mean(values: torch.Tensor, mask: Optional[torch.Tensor]) -> torch.Tensor:

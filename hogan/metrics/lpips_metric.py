@@ -1,8 +1,8 @@
 """LPIPS (Zhang et al. 2018) through the ``lpips`` package, v0.1 linear layers, AlexNet backbone.
 
 Images go in at the data set's resolution, in ``[-1, 1]``, exactly as ``lpips`` expects them: no
-resize to 299 and no ImageNet normalisation beforehand (the official HOGAN evaluation did both, so
-its numbers are not comparable to these; see docs/hogan_reference.md section 6).
+resize to 299 and no ImageNet normalisation beforehand. The official HOGAN evaluation code did
+both, so the LPIPS values it reports are not comparable to these.
 
 The backbone's ImageNet weights (torchvision's ``alexnet-owt-7be5be79.pth``) must already be in the
 torch hub cache: :func:`load_lpips` checks for the file *before* constructing ``lpips.LPIPS``, which

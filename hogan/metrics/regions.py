@@ -30,7 +30,7 @@ from typing import Dict, Mapping, Optional
 
 import torch
 
-from hogan.utils.checks import check_tensor
+from hogan.utils.checks import check_binary, check_tensor
 
 __all__ = ["REGIONS", "PSNR_CAP_DB", "MSE_FLOOR", "RANGE_TOL", "region_masks", "RegionMetrics",
            "period2_energy"]
@@ -41,18 +41,6 @@ PSNR_CAP_DB = 100.0  # = 10 * log10(1 / MSE_FLOOR)
 RANGE_TOL = 1e-4
 
 _MASK_DTYPES = (torch.bool, torch.float16, torch.bfloat16, torch.float32, torch.float64)
-
-
-def _check_binary(x: torch.Tensor, name: str) -> None:
-    if x.dtype == torch.bool:
-        return
-    bad = ~((x == 0) | (x == 1))
-    if bool(bad.any()):
-        vals = x[bad]
-        raise ValueError(
-            f"{name} must have values in {{0, 1}}, got {int(bad.sum())} other values "
-            f"(e.g. {float(vals[0]):.6g}); threshold soft masks first, e.g. (m > 0.5).float()"
-        )
 
 
 def region_masks(
@@ -92,8 +80,8 @@ def region_masks(
     dims: dict = {}
     for name, x in named:
         check_tensor(x, name, ("B", 1, "H", "W"), dtype=_MASK_DTYPES, dims=dims)
-    for name, x in named:
-        _check_binary(x, name)
+    for name, x in named:  # always scanned: a soft mask would silently skew every region metric
+        check_binary(x, name)
     hand, obj, src, vis = (x.bool() for _, x in named)
     overlap = hand & obj
     if bool(overlap.any()):
@@ -185,7 +173,7 @@ class RegionMetrics:
             raise ValueError(f"masks is missing regions {missing}; expected keys {list(REGIONS)}")
         for r in REGIONS:
             check_tensor(masks[r], f"masks[{r!r}]", ("B", 1, "H", "W"), dtype=_MASK_DTYPES, dims=dims)
-            _check_binary(masks[r], f"masks[{r!r}]")
+            check_binary(masks[r], f"masks[{r!r}]")
 
         m = torch.cat([masks[r].to(device=pred01.device, dtype=torch.float64) for r in REGIONS], dim=1)
         cover = m.sum(dim=1)

@@ -9,6 +9,10 @@ Registered metrics (``METRICS``):
 - ``fid``: Fréchet distance between the pool3 statistics of the generated and the target images,
   both through the same pytorch-fid InceptionV3.
 
+The six weight-free metrics are plain functions ``(pred01, target01, mask_fg) -> (B,)`` registered
+with :func:`register_per_image` (and listed in ``PER_IMAGE_METRICS``); ``lpips`` is a factory that
+builds its network once, ``fid`` the one class with state beyond a running mean.
+
 A metric whose pretrained weights are absent is reported as unavailable with the reason (file name
 and folder), never computed from random weights. Networks are built only when a suite that needs
 them is constructed.
@@ -29,8 +33,8 @@ from hogan.metrics.image import check_images, l1, psnr, ssim
 from hogan.utils.weights import WeightsUnavailable
 
 __all__ = [
-    "METRICS", "DEFAULT_METRICS", "register_metric", "Metric", "MetricBatch", "MetricContext",
-    "MetricUnavailable", "MetricSuite", "package_versions",
+    "METRICS", "PER_IMAGE_METRICS", "DEFAULT_METRICS", "register_metric", "register_per_image",
+    "Metric", "MetricBatch", "MetricContext", "MetricUnavailable", "MetricSuite", "package_versions",
 ]
 
 DEFAULT_METRICS = ("psnr", "ssim", "l1", "psnr_fg", "ssim_fg", "lpips", "fid")
@@ -88,29 +92,46 @@ class Metric(abc.ABC):
 METRICS: Dict[str, Callable[[MetricContext], Metric]] = {}
 
 
-def register_metric(name: str) -> Callable[[type], type]:
-    """Class decorator adding a :class:`Metric` subclass to :data:`METRICS` under ``name``."""
+def register_metric(name: str) -> Callable[[Callable], Callable]:
+    """Decorator adding a metric factory to :data:`METRICS` under ``name``.
 
-    def deco(cls: type) -> type:
+    The factory is a :class:`Metric` subclass or a function ``ctx -> Metric``; it is called once per
+    :class:`MetricSuite` and may raise :class:`~hogan.utils.weights.WeightsUnavailable`. For a
+    per-image mean use :func:`register_per_image` instead.
+    """
+
+    def deco(factory: Callable) -> Callable:
         if name in METRICS:
             raise ValueError(f"metric {name!r} is already registered")
-        METRICS[name] = cls
-        return cls
+        METRICS[name] = factory
+        return factory
 
     return deco
 
 
-class _PerImageMean(Metric):
-    """Mean over images of a per-image function; NaN values (empty masks) are skipped."""
+PerImageFn = Callable[[torch.Tensor, torch.Tensor, Optional[torch.Tensor]], torch.Tensor]
 
-    def __init__(self, ctx: MetricContext):
+#: Plain per-image metric functions by name: ``fn(pred01, target01, mask_fg) -> (B,)`` float64,
+#: NaN where undefined (an empty mask). Each is also in :data:`METRICS` as a mean over images.
+PER_IMAGE_METRICS: Dict[str, PerImageFn] = {}
+
+
+class _PerImageMean(Metric):
+    """Mean over images of a per-image function of the batch; NaN values (empty masks) are skipped.
+
+    Args:
+        ctx: the suite's context.
+        per_image: ``MetricBatch -> (B,)`` float64 values, NaN where undefined.
+        needs_mask: whether ``per_image`` reads ``batch.mask_fg``.
+    """
+
+    def __init__(self, ctx: MetricContext, per_image: Callable[[MetricBatch], torch.Tensor],
+                 needs_mask: bool = False):
         super().__init__(ctx)
+        self.per_image = per_image
+        self.needs_mask = needs_mask
         self.total = 0.0
         self.count = 0
-
-    @abc.abstractmethod
-    def per_image(self, batch: MetricBatch) -> torch.Tensor:
-        """``(B,)`` float64 values for one batch, NaN where undefined."""
 
     def update(self, batch: MetricBatch) -> None:
         values = self.per_image(batch)
@@ -125,73 +146,73 @@ class _PerImageMean(Metric):
         return self.total / self.count
 
 
-@register_metric("psnr")
-class PSNRMetric(_PerImageMean):
-    """Mean per-image PSNR (dB) on [0, 1] images; ``inf`` if any image is reproduced exactly."""
+def register_per_image(name: str, needs_mask: bool = False) -> Callable[[PerImageFn], PerImageFn]:
+    """Function decorator: register ``fn(pred01, target01, mask_fg) -> (B,)`` under ``name``.
 
-    def per_image(self, batch):
-        return psnr(batch.pred01, batch.target01)
+    The function gets the batch's ``[0, 1]`` images ``(B, 3, H, W)`` and ``mask_fg`` (``(B, 1, H,
+    W)`` in ``{0, 1}``, or ``None``; the suite requires it when ``needs_mask``) and returns one
+    float64 value per image, NaN where undefined. It is added to :data:`PER_IMAGE_METRICS` and, as
+    the mean over images of its non-NaN values, to :data:`METRICS`. Returns ``fn`` unchanged.
+    """
 
+    def deco(fn: PerImageFn) -> PerImageFn:
+        def build(ctx: MetricContext) -> Metric:
+            return _PerImageMean(ctx, lambda b: fn(b.pred01, b.target01, b.mask_fg), needs_mask)
 
-@register_metric("ssim")
-class SSIMMetric(_PerImageMean):
-    """Mean per-image SSIM on [0, 1] images."""
+        register_metric(name)(build)
+        PER_IMAGE_METRICS[name] = fn
+        return fn
 
-    def per_image(self, batch):
-        return ssim(batch.pred01, batch.target01)
-
-
-@register_metric("l1")
-class L1Metric(_PerImageMean):
-    """Mean per-image L1 error on [0, 1] images."""
-
-    def per_image(self, batch):
-        return l1(batch.pred01, batch.target01)
+    return deco
 
 
-@register_metric("psnr_fg")
-class PSNRFgMetric(_PerImageMean):
-    """Mean PSNR of the MSE inside ``mask_fg``, over images with a non-empty mask."""
-
-    needs_mask = True
-
-    def per_image(self, batch):
-        return psnr(batch.pred01, batch.target01, mask=batch.mask_fg)
+@register_per_image("psnr")
+def psnr_image(pred01: torch.Tensor, target01: torch.Tensor, mask_fg: Optional[torch.Tensor]) -> torch.Tensor:
+    """Per-image PSNR (dB) on [0, 1] images; ``inf`` for an image reproduced exactly."""
+    return psnr(pred01, target01)
 
 
-@register_metric("ssim_fg")
-class SSIMFgMetric(_PerImageMean):
-    """Mean SSIM over window centres inside ``mask_fg``, over images with such centres."""
-
-    needs_mask = True
-
-    def per_image(self, batch):
-        return ssim(batch.pred01, batch.target01, mask=batch.mask_fg)
+@register_per_image("ssim")
+def ssim_image(pred01: torch.Tensor, target01: torch.Tensor, mask_fg: Optional[torch.Tensor]) -> torch.Tensor:
+    """Per-image SSIM on [0, 1] images."""
+    return ssim(pred01, target01)
 
 
-@register_metric("l1_fg")
-class L1FgMetric(_PerImageMean):
-    """Mean L1 error inside ``mask_fg``, over images with a non-empty mask."""
+@register_per_image("l1")
+def l1_image(pred01: torch.Tensor, target01: torch.Tensor, mask_fg: Optional[torch.Tensor]) -> torch.Tensor:
+    """Per-image L1 error on [0, 1] images."""
+    return l1(pred01, target01)
 
-    needs_mask = True
 
-    def per_image(self, batch):
-        return l1(batch.pred01, batch.target01, mask=batch.mask_fg)
+@register_per_image("psnr_fg", needs_mask=True)
+def psnr_fg_image(pred01: torch.Tensor, target01: torch.Tensor, mask_fg: Optional[torch.Tensor]) -> torch.Tensor:
+    """PSNR of the MSE inside ``mask_fg``; NaN for an empty mask."""
+    return psnr(pred01, target01, mask=mask_fg)
+
+
+@register_per_image("ssim_fg", needs_mask=True)
+def ssim_fg_image(pred01: torch.Tensor, target01: torch.Tensor, mask_fg: Optional[torch.Tensor]) -> torch.Tensor:
+    """SSIM averaged over the window centres inside ``mask_fg``; NaN without such centres."""
+    return ssim(pred01, target01, mask=mask_fg)
+
+
+@register_per_image("l1_fg", needs_mask=True)
+def l1_fg_image(pred01: torch.Tensor, target01: torch.Tensor, mask_fg: Optional[torch.Tensor]) -> torch.Tensor:
+    """L1 error inside ``mask_fg``; NaN for an empty mask."""
+    return l1(pred01, target01, mask=mask_fg)
 
 
 @register_metric("lpips")
-class LPIPSMetric(_PerImageMean):
-    """AlexNet LPIPS; building it raises ``WeightsUnavailable`` without the backbone weights."""
+def lpips_mean(ctx: MetricContext) -> Metric:
+    """AlexNet LPIPS on the ``[-1, 1]`` images, averaged over images.
 
-    def __init__(self, ctx: MetricContext):
-        super().__init__(ctx)
-        from hogan.metrics import lpips_metric
+    Building it raises ``WeightsUnavailable`` without the backbone weights.
+    """
+    from hogan.metrics import lpips_metric
 
-        self._distance = lpips_metric.lpips_distance
-        self.net = lpips_metric.load_lpips(ctx.device, net="alex")
-
-    def per_image(self, batch):
-        return self._distance(self.net, batch.pred, batch.target)
+    distance = lpips_metric.lpips_distance
+    net = lpips_metric.load_lpips(ctx.device, net="alex")
+    return _PerImageMean(ctx, lambda b: distance(net, b.pred, b.target))
 
 
 @register_metric("fid")

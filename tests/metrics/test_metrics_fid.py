@@ -1,5 +1,8 @@
 """FID: Fréchet distance closed forms, the InceptionV3 loading path and blocks, statistics and cache.
 
+The Inception blocks are pytorch-fid's; the tests here check that the network we build from them
+(without pytorch-fid's download) loads the published key layout and gives pytorch-fid's features.
+
 No test here uses real Inception weights; the network tests load a random state dict through the
 same path as the real file (a temporary TORCH_HOME), and their numbers mean nothing.
 """
@@ -10,12 +13,13 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
+from pytorch_fid import inception as pytorch_fid_inception
+from pytorch_fid.inception import FIDInceptionA, FIDInceptionC, FIDInceptionE_1, FIDInceptionE_2
 from torchvision.models import inception as tv_inception
 
 from hogan.metrics import fid
 from hogan.metrics.fid import (
-    FID_WEIGHTS_FILE, FeatureStats, FIDInceptionA, FIDInceptionC, FIDInceptionE,
-    cached_reference_stats, fid_inception_from_state_dict, frechet_distance, load_fid_inception,
+    FID_WEIGHTS_FILE, FeatureStats, cached_reference_stats, fid_inception_from_state_dict, frechet_distance, load_fid_inception,
     load_stats, protocol_hash, save_stats, stats_cache_path,
 )
 from hogan.utils.weights import WeightsUnavailable
@@ -232,8 +236,8 @@ def _pool_naive(x: torch.Tensor, kind: str) -> torch.Tensor:
 @pytest.mark.parametrize("make_tv,make_ours,pool,pool_channels", [
     (lambda: tv_inception.InceptionA(192, pool_features=32), lambda: FIDInceptionA(192, pool_features=32), "avg", 32),
     (lambda: tv_inception.InceptionC(768, channels_7x7=128), lambda: FIDInceptionC(768, channels_7x7=128), "avg", 192),
-    (lambda: tv_inception.InceptionE(1280), lambda: FIDInceptionE(1280, pool="avg"), "avg", 192),
-    (lambda: tv_inception.InceptionE(2048), lambda: FIDInceptionE(2048, pool="max"), "max", 192),
+    (lambda: tv_inception.InceptionE(1280), lambda: FIDInceptionE_1(1280), "avg", 192),
+    (lambda: tv_inception.InceptionE(2048), lambda: FIDInceptionE_2(2048), "max", 192),
 ], ids=["A", "C", "E_avg", "E_max"])
 def test_fid_blocks(make_tv, make_ours, pool, pool_channels):
     torch.manual_seed(0)
@@ -260,8 +264,21 @@ def test_network_uses_fid_blocks():
     net = fid.FIDInceptionV3()
     assert all(isinstance(getattr(net, n), FIDInceptionA) for n in ("Mixed_5b", "Mixed_5c", "Mixed_5d"))
     assert all(isinstance(getattr(net, n), FIDInceptionC) for n in ("Mixed_6b", "Mixed_6c", "Mixed_6d", "Mixed_6e"))
-    assert net.Mixed_7b.pool == "avg" and net.Mixed_7c.pool == "max"
+    assert isinstance(net.Mixed_7b, FIDInceptionE_1) and isinstance(net.Mixed_7c, FIDInceptionE_2)
     assert net.fc.out_features == 1008 and net.AuxLogits is None
+
+
+def test_features_equal_pytorch_fid(fid_home, fid_net, monkeypatch):
+    # pytorch-fid's own end-to-end extractor (resize, [-1, 1], blocks, pool3) on the same weights;
+    # its download is replaced by the state dict of the test weight file.
+    _, state = fid_home
+    monkeypatch.setattr(pytorch_fid_inception, "load_state_dict_from_url", lambda *args, **kwargs: state)
+    dims = pytorch_fid_inception.InceptionV3.BLOCK_INDEX_BY_DIM[2048]
+    reference = pytorch_fid_inception.InceptionV3([dims]).eval()
+    x = torch.rand(3, 3, 40, 56, generator=torch.Generator().manual_seed(3))
+    with torch.no_grad():
+        expected = reference(x)[0].flatten(1)
+    torch.testing.assert_close(fid_net(x), expected, rtol=1e-5, atol=1e-5)
 
 
 # ---------------------------------------------------------------- reference statistics cache

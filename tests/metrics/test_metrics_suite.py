@@ -11,7 +11,7 @@ import torch
 from torch import nn
 
 import hogan
-from hogan.metrics import METRICS, Metric, MetricSuite, register_metric
+from hogan.metrics import METRICS, PER_IMAGE_METRICS, Metric, MetricSuite, register_metric, register_per_image
 from hogan.metrics import fid as fid_module
 from hogan.metrics import lpips_metric
 from hogan.metrics.fid import frechet_distance
@@ -58,6 +58,48 @@ def test_custom_metric_through_the_decorator():
         assert values == {"_test_mean_abs_target": 1.0} and unavailable == {}
     finally:
         del METRICS["_test_mean_abs_target"]
+
+
+def test_per_image_functions_are_plain_and_registered():
+    assert set(PER_IMAGE_METRICS) == set(WEIGHT_FREE)
+    d, e = 0.1, 0.02
+    pred, target, mask = _offset_batch(0, b=3, d=d, e=e)
+    p01, t01 = (pred + 1) / 2, (target + 1) / 2
+    l1_fg = PER_IMAGE_METRICS["l1_fg"](p01, t01, mask)
+    assert l1_fg.shape == (3,) and l1_fg.dtype == torch.float64
+    torch.testing.assert_close(l1_fg, torch.full((3,), d, dtype=torch.float64), rtol=0, atol=1e-12)
+    torch.testing.assert_close(PER_IMAGE_METRICS["psnr_fg"](p01, t01, mask),
+                               torch.full((3,), -10 * math.log10(d * d), dtype=torch.float64), rtol=0, atol=1e-8)
+    # the unmasked functions ignore the mask argument
+    torch.testing.assert_close(PER_IMAGE_METRICS["l1"](p01, t01, mask), PER_IMAGE_METRICS["l1"](p01, t01, None))
+    with pytest.raises(ValueError, match="already registered"):
+        register_per_image("l1")(lambda p, t, m: p.mean((1, 2, 3)))
+
+
+def test_custom_per_image_function_through_the_decorator():
+    @register_per_image("_test_max_target", needs_mask=True)
+    def max_target(pred01, target01, mask_fg):
+        # NaN for images with an empty mask: skipped by the mean
+        values = target01.amax(dim=(1, 2, 3)).double()
+        return torch.where(mask_fg.flatten(1).sum(1) > 0, values, torch.full_like(values, float("nan")))
+
+    try:
+        assert PER_IMAGE_METRICS["_test_max_target"] is max_target
+        target = torch.tensor([0.2, 0.6, 1.0]).view(3, 1, 1, 1).expand(3, 3, 4, 4) * 2 - 1
+        mask = torch.ones(3, 1, 4, 4)
+        mask[2] = 0
+        suite = MetricSuite(names=("_test_max_target",), protocol=PROTO)
+        with pytest.raises(ValueError, match="mask_fg is required by _test_max_target"):
+            suite.update(target, target)
+        suite.update(target, target, mask)
+        values, unavailable = suite.compute()
+        assert values["_test_max_target"] == pytest.approx(0.4, abs=1e-7) and unavailable == {}
+        empty = MetricSuite(names=("_test_max_target",), protocol=PROTO)
+        empty.update(target, target, torch.zeros_like(mask))
+        values, unavailable = empty.compute()
+        assert values["_test_max_target"] is None and "foreground" in unavailable["_test_max_target"]
+    finally:
+        del METRICS["_test_max_target"], PER_IMAGE_METRICS["_test_max_target"]
 
 
 def test_weight_free_values_analytic():

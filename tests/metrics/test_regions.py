@@ -73,9 +73,9 @@ def test_region_masks_errors():
     z = torch.zeros(1, 1, 3, 3)
     half = z.clone()
     half[0, 0, 1, 1] = 0.5
-    with pytest.raises(ValueError, match=r"mask_obj_tgt must have values in \{0, 1\}"):
+    with pytest.raises(ValueError, match="mask_obj_tgt must contain only 0 and 1"):
         region_masks(z, half, z, z)
-    with pytest.raises(ValueError, match="tgt_visible must have values"):
+    with pytest.raises(ValueError, match="tgt_visible must contain only 0 and 1"):
         region_masks(z, z, z, half)
     one = z.clone()
     one[0, 0, 0, 0] = 1
@@ -217,7 +217,7 @@ def test_region_metrics_errors():
     both = {**masks, "hole": masks["hole"] + masks["known_bg"]}
     with pytest.raises(ValueError, match="exactly once"):
         rm.update(img, img, both)
-    with pytest.raises(ValueError, match="masks\\['hole'\\] must have values"):
+    with pytest.raises(ValueError, match="masks\\['hole'\\] must contain only 0 and 1"):
         rm.update(img, img, {**masks, "hole": masks["hole"] * 0.5})
     with pytest.raises(TypeError, match="masks must be the dict"):
         rm.update(img, img, [masks[r] for r in REGIONS])
