@@ -5,7 +5,6 @@ import io
 import os
 from typing import List, Optional
 
-import numpy as np
 import torch
 
 from hogan.utils.image import to_uint8

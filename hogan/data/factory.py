@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import inspect
 import os
-from typing import Any, Dict, Mapping, Optional, Tuple
+from typing import Any, Dict, Mapping, Tuple
 
 __all__ = ["resolve_dataset_args", "build_frame_dataset", "build_pair_dataset", "build_assets"]
 

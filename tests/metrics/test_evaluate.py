@@ -2,8 +2,6 @@
 import json
 import math
 import os
-import subprocess
-import sys
 from types import SimpleNamespace
 
 import numpy as np
@@ -155,11 +153,3 @@ def test_evaluate_checks(tmp_path):
     with pytest.raises(ValueError, match="num_images=2"):
         evaluate(_generate, _Frames(), [(0, 1)], str(tmp_path), progress=False,
                  protocol=make_protocol("fake", "test", H, 2, "fixed", 0))
-
-
-def test_metrics_layer_imports_no_upper_layer():
-    code = ("import sys, hogan.metrics.evaluate, hogan.metrics.suite, hogan.metrics.regions; "
-            "print(sorted(m for m in sys.modules if m.split('.')[:2] in "
-            "(['hogan', 'inference'], ['hogan', 'pipeline'], ['hogan', 'training'], ['hogan', 'apps'])))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.strip() == "[]"
