@@ -7,7 +7,7 @@ import torch
 
 from hogan.metrics.image import SSIM_K1, SSIM_K2, l1, psnr, ssim, ssim_map
 
-DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+from conftest import DEVICES
 C1 = SSIM_K1 ** 2
 C2 = SSIM_K2 ** 2
 
