@@ -8,6 +8,7 @@ import torch
 from hogan.metrics.image import SSIM_K1, SSIM_K2, l1, psnr, ssim, ssim_map
 
 from conftest import DEVICES
+
 C1 = SSIM_K1 ** 2
 C2 = SSIM_K2 ** 2
 
