@@ -23,18 +23,22 @@ from __future__ import annotations
 
 import copy
 import json
+import logging
 import os
 import random
-from typing import Any, Dict, Tuple
+import re
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 import torch
 
 from hogan.config import ExperimentConfig
+from hogan.utils.errors import CheckpointError
 from hogan.utils.io import atomic_torch_save, atomic_write_bytes
 
 __all__ = ["CHECKPOINT_FORMAT", "EXPORT_FORMAT", "upgrade", "read_payload", "read_config", "checkpoint_payload",
-           "save_checkpoint", "resolve_resume", "load_checkpoint", "export_payload", "load_export",
+           "checkpoint_files", "save_checkpoint", "point_latest_at", "resolve_resume", "check_resumable",
+           "non_finite_entries", "existing_run", "remove_stale_temp_files", "export_payload", "load_export",
            "export_checkpoint", "convert_file", "rng_state", "set_rng_state"]
 
 CHECKPOINT_FORMAT = 2
@@ -54,16 +58,16 @@ def upgrade(payload: Dict[str, Any], where: str = "payload") -> Dict[str, Any]:
     ``upgraded_from = 1`` is set.
 
     Raises:
-        ValueError: not a hogan file, or written by a newer version of this format.
+        CheckpointError: not a hogan file, or written by a newer version of this format.
     """
     fmt = payload.get("format") if isinstance(payload, dict) else None
     if fmt not in _KINDS:
-        raise ValueError(f"{where} is neither a hogan export nor a hogan checkpoint (format {fmt!r})")
+        raise CheckpointError(f"{where} is neither a hogan export nor a hogan checkpoint (format {fmt!r})")
     version = payload.get("format_version")
     if version == _KINDS[fmt]:
         return payload
     if version != 1:
-        raise ValueError(f"{where} is a {fmt} of format version {version!r}; this version of hogan reads "
+        raise CheckpointError(f"{where} is a {fmt} of format version {version!r}; this version of hogan reads "
                          f"versions 1-{_KINDS[fmt]} (update hogan to read it)")
     out = dict(payload)
     cfg = copy.deepcopy(payload.get("config") or {})
@@ -76,11 +80,57 @@ def upgrade(payload: Dict[str, Any], where: str = "payload") -> Dict[str, Any]:
     return out
 
 
+def _numpy_rng_globals():
+    """The numpy globals a format-1 checkpoint's pickled NumPy RNG state (an ndarray of uint32) needs."""
+    import numpy as np
+
+    core = getattr(np, "_core", None)
+    multiarray = getattr(core, "multiarray", None) if core is not None else None
+    multiarray = multiarray if multiarray is not None else np.core.multiarray
+    allowed = [multiarray._reconstruct, np.ndarray, np.dtype]
+    dtypes = getattr(np, "dtypes", None)
+    if dtypes is not None:
+        allowed.append(dtypes.UInt32DType)
+    return allowed
+
+
 def _torch_load(path: str, map_location="cpu") -> Dict[str, Any]:
+    """``torch.load(path, weights_only=True)``: tensors and plain Python data only.
+
+    Format-1 training checkpoints also hold the NumPy RNG state as an ndarray; its numpy globals
+    (array reconstruction, ``ndarray``, ``dtype``, ``UInt32DType``) are allow-listed for them, and
+    nothing else. A file that needs any other object is refused before it is built.
+
+    Raises:
+        MissingFileError: no such file.
+        UnsafeFileError: the file references a global outside the allow-list (the message names it).
+        CheckpointError: the file is not a readable ``torch.save`` archive (truncated, corrupt).
+    """
+    import pickle
+
+    from hogan.utils.errors import MissingFileError, UnsafeFileError
+
     if not os.path.isfile(path):
-        raise FileNotFoundError(f"checkpoint {path} not found (train one with `python train.py`, or use the shipped "
-                                f"assets/hogan_synthetic.pt)")
-    return torch.load(path, map_location=map_location, weights_only=False)
+        raise MissingFileError(f"checkpoint {path} not found (train one with `python train.py`, or use the shipped "
+                               f"assets/hogan_synthetic.pt)")
+    try:
+        with torch.serialization.safe_globals(_numpy_rng_globals()):
+            return torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as exc:
+        text = str(exc)
+        marker = "Unsupported global: GLOBAL "
+        name = text.split(marker, 1)[1].split()[0] if marker in text else None
+        if name is not None or "weights_only" in text.lower() or "Weights only" in text:
+            raise UnsafeFileError(f"{path}: refusing to load it: it holds "
+                                  f"{f'the global {name!r}' if name else 'objects'} besides tensors and plain data "
+                                  f"(a hogan checkpoint or export never does; the file was not written by hogan or "
+                                  f"was altered to run code when loaded)") from None
+        raise CheckpointError(f"{path}: not a readable checkpoint ({text.splitlines()[0][:200]}); the file is "
+                              f"truncated or corrupt") from None
+    except (RuntimeError, EOFError, OSError, ValueError) as exc:
+        raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: "
+                              f"{str(exc).splitlines()[0][:200] if str(exc) else ''}); the file is truncated or "
+                              f"corrupt") from None
 
 
 def read_payload(path: str, map_location="cpu") -> Dict[str, Any]:
@@ -97,17 +147,32 @@ def read_config(path: str) -> ExperimentConfig:
 # RNG state
 
 def rng_state() -> Dict[str, Any]:
-    """The Python, NumPy, torch CPU and (when available) CUDA RNG states."""
-    state = {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
+    """The Python, NumPy, torch CPU and (when available) CUDA RNG states, as tensors and plain data
+    (so that a checkpoint loads with ``weights_only=True``): Python's state as nested lists of
+    ints, NumPy's MT19937 key as an int64 tensor plus its position and Gaussian cache."""
+    py_version, py_state, py_gauss = random.getstate()
+    np_name, np_keys, np_pos, np_has_gauss, np_cached = np.random.get_state()
+    state = {"python": [int(py_version), [int(v) for v in py_state], py_gauss],
+             "numpy": {"bit_generator": str(np_name), "keys": torch.from_numpy(np.asarray(np_keys, dtype=np.int64)),
+                       "pos": int(np_pos), "has_gauss": int(np_has_gauss), "cached_gaussian": float(np_cached)},
+             "torch": torch.get_rng_state()}
     if torch.cuda.is_available():
         state["cuda"] = torch.cuda.get_rng_state_all()
     return state
 
 
 def set_rng_state(state: Dict[str, Any]) -> None:
-    """Restore what :func:`rng_state` returned (the CUDA part only where CUDA is available)."""
-    random.setstate(state["python"])
-    np.random.set_state(state["numpy"])
+    """Restore what :func:`rng_state` returned (also the format-1 layout with pickled NumPy state);
+    the CUDA part only where CUDA is available."""
+    py = state["python"]
+    random.setstate((int(py[0]), tuple(int(v) for v in py[1]), py[2]))
+    npst = state["numpy"]
+    if isinstance(npst, dict):
+        keys = npst["keys"].numpy() if isinstance(npst["keys"], torch.Tensor) else np.asarray(npst["keys"])
+        np.random.set_state((npst["bit_generator"], keys.astype(np.uint32), npst["pos"], npst["has_gauss"],
+                             npst["cached_gaussian"]))
+    else:
+        np.random.set_state(npst)
     torch.set_rng_state(state["torch"])
     if "cuda" in state and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(state["cuda"])
@@ -130,29 +195,128 @@ def checkpoint_payload(cfg: ExperimentConfig, *, step: int, epoch: int, pos: int
     }
 
 
+_STEP_FILE = re.compile(r"^step_(\d+)\.pt$")
+
+
+def checkpoint_files(ckpt_dir: str) -> List[Tuple[int, str]]:
+    """``[(step, path)]`` of the ``step_XXXXXXX.pt`` files in ``ckpt_dir``, by step (oldest first)."""
+    if not os.path.isdir(ckpt_dir):
+        return []
+    found = []
+    for name in os.listdir(ckpt_dir):
+        m = _STEP_FILE.match(name)
+        if m:
+            found.append((int(m.group(1)), os.path.join(ckpt_dir, name)))
+    return sorted(found)
+
+
 def save_checkpoint(ckpt_dir: str, payload: Dict[str, Any], keep_last: int) -> str:
-    """Write ``ckpt_dir/step_XXXXXXX.pt`` and ``latest.json`` atomically; keep the newest ``keep_last``."""
-    name = f"step_{payload['step']:07d}.pt"
+    """Write ``ckpt_dir/step_XXXXXXX.pt`` and ``latest.json`` atomically, then prune.
+
+    Pruning is by step number and only among checkpoints *older* than this one: the newest
+    ``keep_last`` of those up to this step are kept, and a checkpoint of a later step (left by a
+    run that was resumed from an earlier one) is never deleted.
+    """
+    step = int(payload["step"])
+    name = f"step_{step:07d}.pt"
     path = os.path.join(ckpt_dir, name)
     atomic_torch_save(payload, path)
-    atomic_write_bytes(os.path.join(ckpt_dir, "latest.json"), json.dumps({"file": name, "step": payload["step"]}).encode())
-    kept = sorted(f for f in os.listdir(ckpt_dir) if f.startswith("step_") and f.endswith(".pt"))
-    for old in kept[:-keep_last]:
-        os.unlink(os.path.join(ckpt_dir, old))
+    atomic_write_bytes(os.path.join(ckpt_dir, "latest.json"), json.dumps({"file": name, "step": step}).encode())
+    upto = [p for s, p in checkpoint_files(ckpt_dir) if s <= step]
+    for old in upto[:-keep_last]:
+        os.unlink(old)
     return path
 
 
-def resolve_resume(ckpt_dir: str, resume: str) -> str:
-    """The checkpoint file ``--resume`` names: a path, or ``"latest"`` (``ckpt_dir/latest.json``)."""
+def point_latest_at(ckpt_dir: str, path: Optional[str]) -> None:
+    """Rewrite ``latest.json`` to name ``path`` (a checkpoint in ``ckpt_dir``), or remove it when None."""
+    latest = os.path.join(ckpt_dir, "latest.json")
+    if path is None:
+        if os.path.exists(latest):
+            os.unlink(latest)
+        return
+    m = _STEP_FILE.match(os.path.basename(path))
+    atomic_write_bytes(latest, json.dumps({"file": os.path.basename(path), "step": int(m.group(1)) if m else None}).encode())
+
+
+def resolve_resume(ckpt_dir: str, resume: str, warn=None) -> Tuple[str, Dict[str, Any]]:
+    """The checkpoint ``--resume`` names, read: ``(path, upgraded payload)``.
+
+    ``resume`` is a file path (read as is: an unreadable file is an error), or ``"latest"``: the
+    file ``latest.json`` names, then every ``step_*.pt`` from the newest step down; an unreadable
+    one (truncated, corrupt) is skipped with a warning through ``warn`` (default: the
+    ``hogan.train`` logger) and the newest readable one is taken.
+
+    Raises:
+        MissingFileError: no such file / no checkpoint in ``ckpt_dir``.
+        CheckpointError: ``"latest"`` and no checkpoint there is readable.
+    """
+    from hogan.utils.errors import MissingFileError
+
     if resume != "latest":
         if not os.path.isfile(resume):
-            raise FileNotFoundError(f"--resume {resume}: no such checkpoint file")
-        return resume
+            raise MissingFileError(f"--resume {resume}: no such checkpoint file")
+        return resume, read_payload(resume)
+    warn = warn or logging.getLogger("hogan.train").warning
+    candidates: List[str] = []
     latest = os.path.join(ckpt_dir, "latest.json")
-    if not os.path.isfile(latest):
-        raise FileNotFoundError(f"--resume latest: no checkpoint in {ckpt_dir} (no latest.json)")
-    with open(latest) as fh:
-        return os.path.join(ckpt_dir, json.load(fh)["file"])
+    if os.path.isfile(latest):
+        try:
+            with open(latest) as fh:
+                candidates.append(os.path.join(ckpt_dir, json.load(fh)["file"]))
+        except (ValueError, KeyError, TypeError, OSError):
+            warn(f"{latest} is unreadable; looking for the newest readable checkpoint instead")
+    candidates += [p for _, p in reversed(checkpoint_files(ckpt_dir)) if p not in candidates]
+    if not candidates:
+        raise MissingFileError(f"--resume: no checkpoint in {ckpt_dir} (no latest.json, no step_*.pt); start the run "
+                               f"without --resume")
+    skipped = []
+    for path in candidates:
+        if not os.path.isfile(path):
+            skipped.append(f"{os.path.basename(path)} (missing)")
+            continue
+        try:
+            payload = read_payload(path)
+        except CheckpointError as exc:
+            warn(f"skipping {path}: {exc}")
+            skipped.append(os.path.basename(path))
+            continue
+        if skipped:
+            warn(f"resuming from {path}, the newest readable checkpoint (skipped: {', '.join(skipped)})")
+        return path, payload
+    raise CheckpointError(f"--resume: no readable checkpoint in {ckpt_dir} (tried {', '.join(skipped)})")
+
+
+def non_finite_entries(state: Dict[str, torch.Tensor]) -> List[str]:
+    """Names of the floating-point tensors of a state dict that hold NaN or infinity."""
+    return [k for k, v in state.items() if isinstance(v, torch.Tensor) and v.is_floating_point()
+            and not bool(torch.isfinite(v).all())]
+
+
+def existing_run(out_dir: str) -> Optional[str]:
+    """What in ``out_dir`` shows that it holds a training run (checkpoints, ``latest.json``,
+    ``export.pt`` or ``stats.jsonl``), or None for a new / empty folder."""
+    ckpts = checkpoint_files(os.path.join(out_dir, "checkpoints"))
+    if ckpts:
+        return os.path.relpath(ckpts[-1][1], out_dir)
+    for rel in (os.path.join("checkpoints", "latest.json"), "export.pt", "stats.jsonl"):
+        if os.path.exists(os.path.join(out_dir, rel)):
+            return rel
+    return None
+
+
+def remove_stale_temp_files(*folders: str) -> List[str]:
+    """Delete the ``.tmp_*`` files an interrupted atomic write left in ``folders``; returns them."""
+    removed = []
+    for folder in folders:
+        if not os.path.isdir(folder):
+            continue
+        for name in os.listdir(folder):
+            path = os.path.join(folder, name)
+            if name.startswith(".tmp_") and os.path.isfile(path):
+                os.unlink(path)
+                removed.append(path)
+    return removed
 
 
 def _override_text(value: Any) -> str:
@@ -163,27 +327,25 @@ def _override_text(value: Any) -> str:
     return json.dumps(value) if isinstance(value, (list, dict)) else str(value)
 
 
-def load_checkpoint(path: str, cfg: ExperimentConfig, world_size: int, generator_keys, map_location="cpu"
+def check_resumable(ck: Dict[str, Any], path: str, cfg: ExperimentConfig, world_size: int, generator_keys
                     ) -> Dict[str, Any]:
-    """Read a training checkpoint to resume the run of ``cfg`` and check that it fits.
+    """Check that the (upgraded) checkpoint payload ``ck`` read from ``path`` can continue the run of
+    ``cfg``; returns ``ck``.
 
     Args:
-        path: the checkpoint (any supported format version).
+        ck: the payload (:func:`read_payload` / :func:`resolve_resume`).
+        path: where it was read (for messages).
         cfg: the resolved config of the run that resumes.
         world_size: its number of processes.
         generator_keys: the state-dict keys of the generator ``cfg`` builds.
 
-    Returns:
-        The upgraded payload.
-
     Raises:
-        ValueError: not a checkpoint; trained with another model config (the message lists the
-            overrides that restore it); written by another number of processes; generator
-            weights of another layout.
+        CheckpointError: not a checkpoint; trained with another model config (the message lists
+            the overrides that restore it); written by another number of processes; generator
+            weights of another layout; non-finite weights.
     """
-    ck = read_payload(path, map_location)
     if ck["format"] != "hogan-checkpoint":
-        raise ValueError(f"{path} is an inference export, not a training checkpoint: it cannot be resumed")
+        raise CheckpointError(f"{path} is an inference export, not a training checkpoint: it cannot be resumed")
     stored, now = ck["config"]["model"], cfg.to_dict()["model"]
     changed = [(f"model.{part}.{k}", stored[part].get(k), v) for part in ("generator", "discriminator")
                for k, v in now[part].items() if stored[part].get(k) != v]
@@ -191,16 +353,20 @@ def load_checkpoint(path: str, cfg: ExperimentConfig, world_size: int, generator
         was = ", ".join(f"{k}: {o!r} then, {n!r} now" for k, o, n in changed)
         fix = " ".join(f"{k}={_override_text(o)}" for k, o, _ in changed)
         note = " (converted from format 1)" if ck.get("upgraded_from") else ""
-        raise ValueError(f"{path}{note} was trained with another model config than this run's ({was}); to resume "
+        raise CheckpointError(f"{path}{note} was trained with another model config than this run's ({was}); to resume "
                          f"it, add the overrides: {fix}")
     if ck.get("world_size", 1) != world_size:
-        raise ValueError(f"{path} was written by {ck.get('world_size')} processes; resume with the same number")
+        raise CheckpointError(f"{path} was written by {ck.get('world_size')} processes; resume with the same number")
     have, want = set(ck["generator"]), set(generator_keys)
     if have != want:
-        raise ValueError(f"{path}: its generator weights do not fit the generator this version builds from the "
+        raise CheckpointError(f"{path}: its generator weights do not fit the generator this version builds from the "
                          f"same model config (missing {sorted(want - have)[:5]}, unexpected "
                          f"{sorted(have - want)[:5]}); it was probably written by an older version — with "
                          f"model.generator.refine_coarse=false if it predates that option")
+    bad = non_finite_entries(ck["generator"]) + non_finite_entries(ck["discriminator"])
+    if bad:
+        raise CheckpointError(f"{path} holds non-finite weights ({', '.join(bad[:3])}); resume from an earlier "
+                              f"checkpoint (--resume PATH)")
     return ck
 
 
@@ -229,6 +395,10 @@ def load_export(path: str, device="cpu") -> Tuple[torch.nn.Module, Dict[str, Any
     from hogan.models import build_generator
 
     payload = read_payload(path)
+    bad = non_finite_entries(payload["generator"])
+    if bad:
+        raise CheckpointError(f"{path}: the generator holds non-finite weights ({', '.join(bad[:3])}); it cannot "
+                              f"generate images — use an earlier checkpoint")
     gcfg = ExperimentConfig.from_dict(payload["config"]).model.generator
     gen = build_generator(gcfg)
     gen.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in payload["generator"].items()})
@@ -240,8 +410,13 @@ def export_checkpoint(checkpoint: str, out: str, half: bool = True) -> str:
     """Turn a training checkpoint (any supported version) into an export file at ``out`` (atomic)."""
     ck = read_payload(checkpoint)
     if ck["format"] != "hogan-checkpoint":
-        raise ValueError(f"{checkpoint} is not a hogan training checkpoint")
-    atomic_torch_save(export_payload(ck["config"], ck["generator"], ck["step"], None, half), out)
+        raise CheckpointError(f"{checkpoint} is not a hogan training checkpoint")
+    payload = export_payload(ck["config"], ck["generator"], ck["step"], None, half)
+    bad = non_finite_entries(payload["generator"])
+    if bad:
+        raise CheckpointError(f"{checkpoint}: the exported generator weights are not finite ({', '.join(bad[:3])})"
+                              + ("; they overflow float16: use --float32" if half else ""))
+    atomic_torch_save(payload, out)
     return out
 
 
@@ -278,4 +453,6 @@ def main(argv=None) -> int:
 if __name__ == "__main__":
     import sys
 
-    sys.exit(main())
+    from hogan.utils.cli import run_cli
+
+    sys.exit(run_cli(main))

@@ -35,6 +35,7 @@ from hogan.config import ExperimentConfig
 from hogan.training import checkpoint as ckpt_format
 from hogan.training.distributed import barrier, setup_processes, wrap_ddp
 from hogan.training.logging import RunLogger
+from hogan.utils.errors import ConfigError, HoganError
 from hogan.utils.io import atomic_write_bytes
 
 __all__ = ["EpochSampler", "Trainer", "TrainState", "lr_at", "NonFiniteLossError"]
@@ -42,8 +43,9 @@ __all__ = ["EpochSampler", "Trainer", "TrainState", "lr_at", "NonFiniteLossError
 log = logging.getLogger("hogan.train")
 
 
-class NonFiniteLossError(RuntimeError):
-    """A loss became NaN or infinite; training stops and the last good checkpoint is kept."""
+class NonFiniteLossError(HoganError, RuntimeError):
+    """A loss or the weights became NaN or infinite; training stops, no checkpoint or export with
+    non-finite weights is written, and ``latest.json`` names the newest checkpoint that trained on."""
 
 
 class EpochSampler(Sampler):
@@ -156,27 +158,57 @@ class Trainer:
         self.amp = cfg.train.amp and self.device.type == "cuda"
         self.state = TrainState()
         self.param_counts = {"generator": count_parameters(self.G), "discriminator": count_parameters(self.D)}
+        self._last = None
+        self._unconfirmed: Optional[str] = None  # a checkpoint this process wrote that no finite step followed yet
+
+        # The run folder: validate first (a resume, or a folder without another run), write after.
+        if self.is_main:
+            removed = ckpt_format.remove_stale_temp_files(self.out_dir, self.ckpt_dir, os.path.join(self.out_dir, "samples"))
+            for path in removed:
+                log.warning("removed %s, left by an interrupted write", path)
+        if resume is not None:
+            path, ck = ckpt_format.resolve_resume(self.ckpt_dir, resume)
+            self._restore(ckpt_format.check_resumable(ck, path, cfg, self.world, self.G.state_dict().keys()), path)
+        else:
+            held = ckpt_format.existing_run(self.out_dir)
+            if held is not None:
+                raise ConfigError(f"train.out_dir={self.out_dir} already holds a run ({held}); continue it with "
+                                  f"--resume, or give a new train.out_dir")
         if self.is_main:
             os.makedirs(self.ckpt_dir, exist_ok=True)
             atomic_write_bytes(os.path.join(self.out_dir, "config.yaml"), cfg.to_yaml().encode())
         self.logger = RunLogger(self.out_dir, enabled=self.is_main, tensorboard=cfg.train.tensorboard)
-        self._last = None
-        if resume is not None:
-            self.load_checkpoint(ckpt_format.resolve_resume(self.ckpt_dir, resume))
 
     # -- checkpoints (formats: hogan.training.checkpoint) ---------------------------------------
+    def _check_finite_weights(self, what: str) -> None:
+        bad = ckpt_format.non_finite_entries(self.G.state_dict()) + ckpt_format.non_finite_entries(self.D.state_dict())
+        if bad:
+            raise NonFiniteLossError(self._stop_message(f"non-finite weights ({', '.join(bad[:3])}) at step "
+                                                        f"{self.state.step}; the {what} was not written"))
+
     def save_checkpoint(self) -> Optional[str]:
-        """Write ``checkpoints/step_XXXXXXX.pt`` and ``latest.json`` (rank 0); prune old ones."""
+        """Write ``checkpoints/step_XXXXXXX.pt`` and ``latest.json`` (rank 0); prune old ones.
+
+        Raises:
+            NonFiniteLossError: the weights hold NaN / infinity (nothing is written).
+        """
+        self._check_finite_weights("checkpoint")
         if not self.is_main:
             return None
         payload = ckpt_format.checkpoint_payload(
             self.cfg, step=self.state.step, epoch=self.state.epoch, pos=self.state.pos, world_size=self.world,
             generator=self.G, discriminator=self.D, opt_g=self.opt_g, opt_d=self.opt_d, param_counts=self.param_counts)
-        return ckpt_format.save_checkpoint(self.ckpt_dir, payload, self.cfg.train.keep_last)
+        path = ckpt_format.save_checkpoint(self.ckpt_dir, payload, self.cfg.train.keep_last)
+        self._unconfirmed = path
+        return path
 
     def load_checkpoint(self, path: str) -> None:
         """Restore models, optimisers, position and RNG states from a checkpoint of this run's config."""
-        ck = ckpt_format.load_checkpoint(path, self.cfg, self.world, self.G.state_dict().keys(), map_location=self.device)
+        ck = ckpt_format.check_resumable(ckpt_format.read_payload(path, map_location=self.device), path, self.cfg,
+                                         self.world, self.G.state_dict().keys())
+        self._restore(ck, path)
+
+    def _restore(self, ck, path: str) -> None:
         self.G.load_state_dict(ck["generator"])
         self.D.load_state_dict(ck["discriminator"])
         self.opt_g.load_state_dict(ck["opt_g"])
@@ -186,8 +218,30 @@ class Trainer:
         if self.is_main:
             log.info("resumed from %s at step %d", path, self.state.step)
 
+    def _set_aside_unconfirmed(self) -> Optional[str]:
+        """After a non-finite step: the checkpoint written just before it (its weights led there) is
+        renamed ``<name>.nonfinite`` and ``latest.json`` names the newest remaining checkpoint."""
+        bad, self._unconfirmed = self._unconfirmed, None
+        if not self.is_main or bad is None or not os.path.isfile(bad):
+            return None
+        os.replace(bad, bad + ".nonfinite")
+        remaining = ckpt_format.checkpoint_files(self.ckpt_dir)
+        ckpt_format.point_latest_at(self.ckpt_dir, remaining[-1][1] if remaining else None)
+        return bad + ".nonfinite"
+
+    def _stop_message(self, what: str) -> str:
+        remaining = ckpt_format.checkpoint_files(self.ckpt_dir) if os.path.isdir(self.ckpt_dir) else []
+        kept = (f"the newest checkpoint that trained on, {remaining[-1][1]}, is kept (latest.json names it)"
+                if remaining else f"no checkpoint of this run in {self.ckpt_dir} is usable")
+        return f"{what}. Training stopped; {kept}. Try a lower optim.lr or train.amp=false."
+
     def export(self, path: Optional[str] = None) -> Optional[str]:
-        """Write the light inference file ``export.pt`` (see :mod:`hogan.training.checkpoint`)."""
+        """Write the light inference file ``export.pt`` (see :mod:`hogan.training.checkpoint`).
+
+        Raises:
+            NonFiniteLossError: the generator's weights hold NaN / infinity (nothing is written).
+        """
+        self._check_finite_weights("export")
         if not self.is_main:
             return None
         from hogan.utils.io import atomic_torch_save
@@ -195,6 +249,11 @@ class Trainer:
         path = path or os.path.join(self.out_dir, "export.pt")
         payload = ckpt_format.export_payload(self.cfg.to_dict(), self.G.state_dict(), self.state.step,
                                              self.pipeline.object_names, half=self.cfg.train.export_half)
+        bad = ckpt_format.non_finite_entries(payload["generator"])
+        if bad:  # finite float32 weights beyond float16's range (65504) become infinite in a half export
+            raise NonFiniteLossError(self._stop_message(
+                f"the exported generator weights overflow float16 ({', '.join(bad[:3])}) at step {self.state.step}; "
+                f"{path} was not written (train.export_half=false keeps float32)"))
         atomic_torch_save(payload, path)
         return path
 
@@ -223,6 +282,7 @@ class Trainer:
             g_losses = objective.compute_generator_losses(out, inputs, target, self.D, self.perceptual, self.cfg.loss)
         if not torch.isfinite(g_losses["total"]):
             raise NonFiniteLossError(self._nan_message("generator", g_losses))
+
         self.opt_g.zero_grad(set_to_none=True)
         g_losses["total"].backward()
         self.opt_g.step()
@@ -234,6 +294,7 @@ class Trainer:
         self.opt_d.zero_grad(set_to_none=True)
         d_losses["total"].backward()
         self.opt_d.step()
+        self._unconfirmed = None  # a finite step followed the last checkpoint
         stats = {f"loss/{k}": float(v.detach()) for k, v in g_losses.items()}
         stats["loss/d"] = float(d_losses["total"].detach())
         stats["lr"] = lr
@@ -242,9 +303,10 @@ class Trainer:
         return stats
 
     def _nan_message(self, which: str, losses: Dict[str, torch.Tensor]) -> str:
-        vals = {k: float(v.detach()) for k, v in losses.items()}
-        return (f"non-finite {which} loss at step {self.state.step}: {vals}. Training stopped; the last good "
-                f"checkpoint in {self.ckpt_dir} is kept. Try a lower optim.lr or train.amp=false.")
+        vals = {k: round(float(v.detach()), 6) for k, v in losses.items()}
+        moved = self._set_aside_unconfirmed()
+        note = f"; {moved[:-len('.nonfinite')]}, written just before, was renamed {os.path.basename(moved)}" if moved else ""
+        return self._stop_message(f"non-finite {which} loss at step {self.state.step + 1}: {vals}{note}")
 
     def write_samples(self) -> Optional[str]:
         """The sample grid of the last training batch (rank 0)."""

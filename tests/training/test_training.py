@@ -10,6 +10,7 @@ import yaml
 
 from hogan.training import EpochSampler, NonFiniteLossError, Trainer, load_config, lr_at
 from hogan.config import ExperimentConfig, apply_overrides
+from hogan.training.checkpoint import checkpoint_files
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 TINY = os.path.join(ROOT, "configs", "synthetic_tiny.yaml")
@@ -184,11 +185,12 @@ def test_run_outputs_checkpoint_format_and_export(cache, tmp_path):
         Trainer(tiny(tmp_path / "empty"), resume="latest", progress=False)
 
 
-def test_non_finite_loss_stops_and_keeps_last_checkpoint(cache, tmp_path, monkeypatch):
+def test_non_finite_loss_stops_and_sets_aside_the_checkpoint_that_led_to_it(cache, tmp_path, monkeypatch):
     out = tmp_path / "nan"
-    tr = Trainer(tiny(out, "train.max_steps=4", "train.ckpt_every=1"), progress=False)
-    tr.fit(stop_after=1)
-    good = sorted(os.listdir(out / "checkpoints"))
+    tr = Trainer(tiny(out, "train.max_steps=6", "train.ckpt_every=1"), progress=False)
+    tr.fit(stop_after=2)
+    assert [os.path.basename(p) for _, p in checkpoint_files(str(out / "checkpoints"))] == \
+        ["step_0000001.pt", "step_0000002.pt"]
     import hogan.losses.objective as objective
 
     real = objective.compute_generator_losses
@@ -199,9 +201,12 @@ def test_non_finite_loss_stops_and_keeps_last_checkpoint(cache, tmp_path, monkey
         return losses
 
     monkeypatch.setattr(objective, "compute_generator_losses", poisoned)
-    with pytest.raises(NonFiniteLossError, match="last good checkpoint"):
+    with pytest.raises(NonFiniteLossError, match="renamed step_0000002.pt.nonfinite.*step_0000001.pt, is kept"):
         tr.fit()
-    assert sorted(os.listdir(out / "checkpoints")) == good
+    # The step-2 weights produced the NaN: renamed (not lost); latest.json names step 1.
+    names = sorted(os.listdir(out / "checkpoints"))
+    assert names == ["latest.json", "step_0000001.pt", "step_0000002.pt.nonfinite"]
+    assert json.load(open(out / "checkpoints" / "latest.json"))["file"] == "step_0000001.pt"
 
 
 def test_ddp_two_processes_gloo(cache, tmp_path):
