@@ -16,9 +16,11 @@ from hogan.models.fill import push_pull_fill
 from hogan.render.atlas import SurfaceAtlas, hand_atlas_part, object_atlas_part
 from hogan.render.surface import SurfaceMaps, build_surface_maps
 from hogan.render.warp import sample_at
+from hogan.utils.errors import DataError
 from hogan.utils.inpaint import telea_fill
 
-__all__ = ["GeometryPipeline", "hand_atlas_part", "object_atlas_part", "BG_KNOWN", "HOLE_FILLS", "HAND_FILLS"]
+__all__ = ["GeometryPipeline", "UnknownObjectError", "hand_atlas_part", "object_atlas_part", "BG_KNOWN", "HOLE_FILLS",
+           "HAND_FILLS"]
 
 #: How the background stream's known-background mask is made (see :class:`GeometryPipeline`).
 BG_KNOWN = ("union", "source")
@@ -27,6 +29,16 @@ HOLE_FILLS = ("push_pull", "telea")
 #: What the hand texels not visible in the source hold: the constant ``fill_value`` or a TELEA
 #: completion in atlas space from the visible texels.
 HAND_FILLS = ("constant", "telea")
+
+
+class UnknownObjectError(DataError, KeyError):
+    """A batch names an object the pipeline has no mesh for (:meth:`GeometryPipeline.object_indices`).
+
+    A ``KeyError`` (what the lookup raised before) and a ``DataError``; ``str()`` is the plain
+    sentence listing the known objects, without the quotes ``KeyError`` adds.
+    """
+
+    __str__ = Exception.__str__
 
 
 class GeometryPipeline:
@@ -102,11 +114,20 @@ class GeometryPipeline:
 
     # -- posing ---------------------------------------------------------------------------------
     def object_indices(self, names: Sequence[str]) -> torch.Tensor:
-        """``(B,)`` int64 atlas object index of each name (KeyError listing the known objects)."""
+        """``(B,)`` int64 atlas object index of each name.
+
+        Raises:
+            UnknownObjectError (a ``KeyError`` and a :class:`~hogan.utils.errors.DataError`): a
+            name the pipeline has no object for; the sentence names it, its batch position and
+            the known objects.
+        """
         out = []
-        for n in names:
-            if n not in self.obj_index:
-                raise KeyError(f"object {n!r} is not in this pipeline; known objects: {self.object_names}")
+        for b, n in enumerate(names):
+            if not isinstance(n, str) or n not in self.obj_index:
+                raise UnknownObjectError(
+                    f"the batch names the object {n!r} (sample {b}), which this pipeline does not know; its "
+                    f"known objects are {', '.join(self.object_names)} (the objects it was built with, e.g. "
+                    "data.objects or those of the checkpoint's dataset)")
             out.append(self.obj_index[n])
         return torch.tensor(out, dtype=torch.long, device=self.device)
 
@@ -122,10 +143,11 @@ class GeometryPipeline:
         out = self.hand_model(global_orient=pose[:, :3], hand_pose=pose[:, 3:], betas=side["hand_betas"].to(dev).float(),
                               transl=side["hand_trans"].to(dev).float())
         names = list(side["obj_name"])
+        index = self.object_indices(names)  # first: an unknown name gets its sentence, not a bare KeyError
         rot = side["obj_rot"].to(dev).float()
         trans = side["obj_trans"].to(dev).float()
         obj_verts = [self.objects[n].verts @ rot[b].T + trans[b] for b, n in enumerate(names)]
-        return self.atlas.combine_vertices(out.vertices, obj_verts, self.object_indices(names))
+        return self.atlas.combine_vertices(out.vertices, obj_verts, index)
 
     # -- surface maps and generator inputs ---------------------------------------------------------
     @torch.no_grad()

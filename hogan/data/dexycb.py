@@ -36,11 +36,29 @@ used.
 (``ycb_root``, ``HOGAN_YCB_ROOT`` or ``<root>/models``), otherwise the projected object centre
 padded by ``obj_radius`` metres (0.08 by default) in x and y. ``mask_hand`` (``seg == 255``) and
 ``mask_obj`` (``seg ==`` the grasped object's class id) are cropped the same way (nearest).
+
+**Bad files** (every file is read as untrusted). ``meta.yml``, the calibration files and each
+``labels_%06d.npz`` are checked for the keys, shapes, dtypes and finite values the loader uses;
+colour images are read with :func:`hogan.data.sample.read_image_file` (a truncated JPEG is
+refused instead of coming back partly grey). A frame is *bad* when its label file is unreadable
+or has a missing key, a wrong shape or a non-finite value in what is used (``pose_m``, the
+grasped object's ``pose_y`` block, ``joint_2d``, ``joint_3d``, ``seg`` matching the image), when
+its colour image is missing, truncated or undecodable, or when it is *degenerate*: the grasped
+object is behind the camera (translation or a model vertex with ``z <= 0``), no crop box can be
+made (:func:`hogan.render.camera.square_box` finds no finite point) or the box does not overlap
+the image. By default a bad frame raises a :class:`~hogan.utils.errors.DataError` naming the file
+(and the key) when it is loaded; the label checks on ``pose_m`` / ``pose_y`` already run at
+construction. With ``skip_bad_frames=True`` every listed frame is loaded once at construction
+(labels, image, crop box) and the bad ones are left out, counted in ``skipped`` under
+``"bad label file"``, ``"bad colour image"`` and ``"degenerate frame"`` and described one line
+each in ``bad_frames``. Frames that were valid before are loaded exactly as before.
 """
 from __future__ import annotations
 
 import logging
 import os
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Any, Dict, Iterable, Optional, Sequence, Tuple
 
@@ -49,7 +67,9 @@ import torch
 
 from hogan.data.paths import ENV_VARS, DataPathError, mano_model_path, require_path, resolve_root, ycb_model_folder
 from hogan.data.registry import register_dataset
-from hogan.data.sample import FrameDataset, crop_and_resize, image_to_tensor, mask_to_tensor, to_float32
+from hogan.data.sample import (FrameDataset, crop_and_resize, image_to_tensor, mask_to_tensor, read_image_file,
+                               to_float32)
+from hogan.utils.errors import DataError, MissingFileError
 
 __all__ = [
     "DexYCBDataset",
@@ -138,10 +158,83 @@ def pca_to_full_pose(pose_pca, hands_mean, hands_components) -> np.ndarray:
 
 
 def _load_yaml(path: Path) -> Any:
+    """The YAML file ``path`` parsed with the safe loader (plain data only); DataError naming it."""
     import yaml
 
-    with open(path, "r", encoding="utf-8") as f:
-        return yaml.load(f, Loader=yaml.FullLoader)
+    try:
+        with open(path, "r", encoding="utf-8") as f:
+            return yaml.safe_load(f)
+    except (yaml.YAMLError, UnicodeDecodeError) as e:
+        raise DataError(f"{path}: not a valid YAML file ({' '.join(str(e).split())})") from e
+    except OSError as e:
+        raise DataError(f"{path}: cannot read it ({e.strerror or e})") from e
+
+
+#: What each label array must be once read: its element count and the shape it is reshaped to
+#: (``pose_y``'s first dimension, one block per ``ycb_ids`` entry, is checked separately).
+_LABEL_SHAPES = {"pose_m": (51,), "joint_2d": (21, 2), "joint_3d": (21, 3)}
+_ALL_LABEL_KEYS = ("pose_m", "pose_y", "joint_2d", "joint_3d", "seg")
+_SKIP_HINT = "; DexYCBDataset(skip_bad_frames=True) leaves such frames out and counts them"
+
+
+def _read_labels(path: Path, keys: Sequence[str], n_objects: int) -> Dict[str, np.ndarray]:
+    """The arrays ``keys`` of the DexYCB label file ``path``, checked and reshaped.
+
+    ``pose_m`` -> ``(51,)``, ``joint_2d`` -> ``(21, 2)``, ``joint_3d`` -> ``(21, 3)`` (float64;
+    any shape with that many values is accepted, as the toolkit writes ``(1, ...)``),
+    ``pose_y`` must be ``(n_objects, 3, 4)`` (float64), ``seg`` a 2-D integer array (as stored).
+    Finiteness is left to the caller (only the parts that are used must be finite).
+
+    Raises:
+        DataPathError: the file does not exist.
+        DataError: naming the file (and the key): not a readable ``.npz`` (truncated, corrupt, a
+            pickle), a missing key, a non-numeric array or a wrong shape.
+    """
+    path = require_path(path, "dexycb", "DexYCB labels")
+    try:
+        lab = np.load(path)  # allow_pickle=False: object arrays are refused
+        if not hasattr(lab, "files"):
+            raise DataError(f"{path}: a DexYCB label file must be an .npz archive, got a single {type(lab).__name__}")
+        with lab:
+            missing = [k for k in keys if k not in lab.files]
+            if missing:
+                raise DataError(f"{path}: the DexYCB label file lacks the key {missing[0]!r}"
+                                + (f" (missing: {missing})" if len(missing) > 1 else "")
+                                + f"; present keys: {sorted(lab.files)}")
+            raw = {k: np.asarray(lab[k]) for k in keys}
+    except DataError:
+        raise
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as e:
+        raise DataError(f"{path}: cannot read the DexYCB label file ({type(e).__name__}: "
+                        f"{' '.join(str(e).split())}); re-extract it") from e
+    out: Dict[str, np.ndarray] = {}
+    for k, a in raw.items():
+        if k == "seg":
+            if a.ndim != 2 or a.dtype.kind not in "biu":
+                raise DataError(f"{path}: key 'seg' must be a 2-D integer label image, got {a.dtype} {a.shape}")
+            out[k] = a
+            continue
+        if a.dtype.kind not in "fiu":
+            raise DataError(f"{path}: key {k!r} must be numeric, got dtype {a.dtype}")
+        if k == "pose_y":
+            if a.ndim != 3 or a.shape[0] != n_objects or a.shape[1:] != (3, 4):
+                raise DataError(f"{path}: key 'pose_y' must be ({n_objects}, 3, 4) (one per ycb_id), got {a.shape}")
+            out[k] = a.astype(np.float64)
+            continue
+        shape = _LABEL_SHAPES[k]
+        if a.size != int(np.prod(shape)):
+            want = "(1, 51)" if k == "pose_m" else f"{int(np.prod(shape))} values {shape}"
+            raise DataError(f"{path}: key {k!r} must be {want}, got shape {a.shape}")
+        out[k] = a.astype(np.float64).reshape(shape)
+    return out
+
+
+def _require_finite(path: Path, key: str, a: np.ndarray, what: str = "") -> None:
+    bad = ~np.isfinite(a)
+    if bad.any():
+        where = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise DataError(f"{path}: key {key!r}{what} has {int(bad.sum())} non-finite value(s) (first at index "
+                        f"{where}: {a[where]})")
 
 
 @register_dataset("dexycb")
@@ -154,8 +247,9 @@ class DexYCBDataset(FrameDataset):
         setup: ``"s0"`` (default, HOGAN's), ``"s1"``, ``"s2"`` or ``"s3"``.
         image_size: side of the square output crop in pixels.
         crop_scale: the crop side is this times the larger extent of the projected keypoints.
-        mano_dir: folder with ``MANO_RIGHT.pkl`` / ``MANO_LEFT.pkl``; ``None`` reads
-            ``HOGAN_MANO_DIR``. Required (the PCA -> full pose conversion needs it).
+        mano_dir: folder with ``MANO_RIGHT.pkl`` / ``MANO_LEFT.pkl`` (or in its ``models/``,
+            ``mano/``, ...), or the ``.pkl`` itself (:func:`hogan.data.paths.mano_model_path`);
+            ``None`` reads ``HOGAN_MANO_DIR``. Required (the PCA -> full pose conversion needs it).
         ycb_root: YCB models root (``<ycb_root>/models/<name>/`` or ``<ycb_root>/<name>/``);
             ``None`` tries
             ``HOGAN_YCB_ROOT`` then ``<root>/models``; when none exists the crop uses
@@ -165,9 +259,17 @@ class DexYCBDataset(FrameDataset):
         sides: hand sides to keep (``"right"``, ``"left"``).
         obj_radius: metres of padding around the object centre for the crop when no YCB model
             is available.
+        skip_bad_frames: leave out bad frames (unreadable / inconsistent labels, missing or
+            truncated images, degenerate crops; see the module docstring) and count them, instead
+            of raising a DataError naming the file when such a frame is loaded. Construction then
+            loads every listed frame once (images included), which is slow on the full dataset.
 
     Attributes:
         skipped: ``{reason: count}`` of frames left out.
+        bad_frames: one line per frame ``skip_bad_frames`` left out (the file and what is wrong).
+        ycb_root: the folder the YCB models are read from: ``ycb_root`` or ``HOGAN_YCB_ROOT``
+            when given, else ``<root>/models`` when it exists, else ``None``; ``ycb_root_source``
+            says which (for messages).
         missing_subjects: subject folders of the split that are not on disk.
         obj_names: sorted object names of the kept frames.
 
@@ -189,6 +291,7 @@ class DexYCBDataset(FrameDataset):
         serials: Optional[Iterable[str]] = None,
         sides: Sequence[str] = ("right",),
         obj_radius: float = 0.08,
+        skip_bad_frames: bool = False,
     ) -> None:
         super().__init__()
         if not isinstance(image_size, int) or image_size <= 0:
@@ -197,6 +300,10 @@ class DexYCBDataset(FrameDataset):
             raise ValueError(f"crop_scale must be positive, got {crop_scale!r}")
         if not obj_radius > 0:
             raise ValueError(f"obj_radius must be positive, got {obj_radius!r}")
+        if not isinstance(skip_bad_frames, bool):
+            raise ValueError(f"skip_bad_frames must be True or False, got {skip_bad_frames!r}")
+        self.skip_bad_frames = skip_bad_frames
+        self.bad_frames: list = []
         sides = tuple(sides)
         if not sides or any(s not in ("right", "left") for s in sides):
             raise ValueError(f"sides must be a non-empty subset of ('right', 'left'), got {sides!r}")
@@ -270,45 +377,75 @@ class DexYCBDataset(FrameDataset):
                             self._entries.append((si, f))
                             self._frames.append((rec["seq"], f"{f:06d}"))
                         names.add(rec["obj_name"])
+        no_frames = f"DexYCB {setup}/{split}: no usable frame under {str(self.root)!r}"
         if not self._frames:
-            raise ValueError(f"DexYCB {setup}/{split}: no usable frame under {str(self.root)!r} (skipped: {self.skipped})")
-        self._finalise_index()
-        self._report_skips(total)
+            raise DataError(f"{no_frames} (skipped: {self.skipped})")
         self.obj_names = sorted(names)
         self._ycb_folders: Dict[str, Path] = {}
+        self.ycb_root_source: Optional[str] = None
         self.ycb_root = self._find_ycb(ycb_root)
         self._obj_points: Dict[str, np.ndarray] = {}
+        if skip_bad_frames:
+            self._drop_bad_frames()
+            if not self._frames:
+                raise DataError(f"{no_frames}: every listed frame is bad (skipped: {self.skipped}); first: "
+                                f"{self.bad_frames[0] if self.bad_frames else '-'}")
+            self.obj_names = sorted({self._seqinfo[si]["obj_name"] for si, _ in self._entries})
+        self._finalise_index()
+        self._report_skips(total)
 
     def _skip(self, reason: str, n: int = 1) -> None:
         self.skipped[reason] = self.skipped.get(reason, 0) + n
 
     @staticmethod
     def _parse_meta(meta: Any, path: Path) -> Dict[str, Any]:
+        """The fields of a sequence's ``meta.yml``; DataError naming the file and the key."""
         if not isinstance(meta, dict):
-            raise ValueError(f"{path}: expected a mapping, got {type(meta).__name__}")
+            raise DataError(f"{path}: expected a mapping, got {type(meta).__name__}")
         missing = [k for k in ("num_frames", "ycb_ids", "ycb_grasp_ind", "mano_sides", "mano_calib") if k not in meta]
         if missing:
-            raise ValueError(f"{path}: missing keys {missing}; present: {sorted(meta)}")
-        ids = [int(v) for v in meta["ycb_ids"]]
-        g = int(meta["ycb_grasp_ind"])
+            raise DataError(f"{path}: missing key {missing[0]!r} (missing: {missing}); present: {sorted(meta)}")
+
+        def integer(key, value):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise DataError(f"{path}: key {key!r} must be an integer, got {value!r}")
+            return int(value)
+
+        def first(key):
+            v = meta[key]
+            if not isinstance(v, (list, tuple)) or not v:
+                raise DataError(f"{path}: key {key!r} must be a non-empty list, got {v!r}")
+            return v[0]
+
+        n = integer("num_frames", meta["num_frames"])
+        if n < 0:
+            raise DataError(f"{path}: key 'num_frames' must be >= 0, got {n}")
+        if not isinstance(meta["ycb_ids"], (list, tuple)) or not meta["ycb_ids"]:
+            raise DataError(f"{path}: key 'ycb_ids' must be a non-empty list of class ids, got {meta['ycb_ids']!r}")
+        ids = [integer("ycb_ids", v) for v in meta["ycb_ids"]]
+        g = integer("ycb_grasp_ind", meta["ycb_grasp_ind"])
         if not 0 <= g < len(ids):
-            raise ValueError(f"{path}: ycb_grasp_ind {g} out of range for ycb_ids {ids}")
+            raise DataError(f"{path}: key 'ycb_grasp_ind' {g} out of range for ycb_ids {ids}")
         if ids[g] not in YCB_CLASSES:
-            raise ValueError(f"{path}: unknown YCB class id {ids[g]}; valid ids 1..21")
-        side = str(meta["mano_sides"][0])
+            raise DataError(f"{path}: key 'ycb_ids': unknown YCB class id {ids[g]}; valid ids 1..21")
+        side = str(first("mano_sides"))
         if side not in ("right", "left"):
-            raise ValueError(f"{path}: mano_sides[0] must be 'right' or 'left', got {side!r}")
-        return {"num_frames": int(meta["num_frames"]), "ycb_ids": ids, "grasp": g, "obj_id": ids[g],
-                "obj_name": YCB_CLASSES[ids[g]], "side": side, "calib": str(meta["mano_calib"][0])}
+            raise DataError(f"{path}: key 'mano_sides': mano_sides[0] must be 'right' or 'left', got {side!r}")
+        return {"num_frames": n, "ycb_ids": ids, "grasp": g, "obj_id": ids[g],
+                "obj_name": YCB_CLASSES[ids[g]], "side": side, "calib": str(first("mano_calib"))}
 
     def _read_betas(self, calib: str) -> np.ndarray:
         path = require_path(self.root / "calibration" / f"mano_{calib}" / "mano.yml", "dexycb", "DexYCB MANO calibration")
         data = _load_yaml(path)
         if not isinstance(data, dict) or "betas" not in data:
-            raise ValueError(f"{path}: expected a mapping with 'betas'")
-        b = np.asarray(data["betas"], dtype=np.float64).reshape(-1)
+            raise DataError(f"{path}: expected a mapping with the key 'betas'")
+        try:
+            b = np.asarray(data["betas"], dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError) as e:
+            raise DataError(f"{path}: key 'betas' must be 10 numbers ({e})") from e
         if b.shape != (10,):
-            raise ValueError(f"{path}: betas must have 10 values, got {b.shape}")
+            raise DataError(f"{path}: key 'betas' must have 10 values, got {b.shape}")
+        _require_finite(path, "betas", b)
         return b
 
     def _read_intrinsics(self, serial: str) -> np.ndarray:
@@ -317,34 +454,65 @@ class DexYCBDataset(FrameDataset):
         try:
             c = data["color"]
             fx, fy, cx, cy = (float(c[k]) for k in ("fx", "fy", "ppx", "ppy"))
-        except (KeyError, TypeError) as e:
-            raise ValueError(f"{path}: expected 'color: {{fx, fy, ppx, ppy}}' ({e})") from e
-        return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+        except (KeyError, TypeError, ValueError) as e:
+            raise DataError(f"{path}: key 'color' must be a mapping {{fx, fy, ppx, ppy}} of numbers ({e!r})") from e
+        K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+        _require_finite(path, "color", K)
+        if not (fx > 0 and fy > 0):
+            raise DataError(f"{path}: key 'color': fx and fy must be positive, got fx={fx}, fy={fy}")
+        return K
 
     def _scan_frames(self, rec: Dict[str, Any]) -> list:
+        """The frame numbers of ``rec`` to keep: ``pose_m`` / ``pose_y`` read and checked (shape first,
+        then the two skip rules, then finiteness of what a kept frame uses)."""
         kept = []
         for f in range(rec["num_frames"]):
-            path = require_path(rec["dir"] / f"labels_{f:06d}.npz", "dexycb", "DexYCB labels")
-            with np.load(path) as lab:
-                pose_m = np.asarray(lab["pose_m"])
-                pose_y = np.asarray(lab["pose_y"])
-            if pose_y.ndim != 3 or pose_y.shape[0] != len(rec["ycb_ids"]) or pose_y.shape[1:] != (3, 4):
-                raise ValueError(f"{path}: pose_y must be ({len(rec['ycb_ids'])}, 3, 4) (one per ycb_id), got {pose_y.shape}")
-            if pose_m.size != 51:
-                raise ValueError(f"{path}: pose_m must be (1, 51), got {pose_m.shape}")
-            if not pose_m.any():
-                self._skip("no hand (pose_m all zero)")
-            elif not pose_y[rec["grasp"]].any():
-                self._skip("grasped object has no pose (pose_y row all zero)")
-            else:
-                kept.append(f)
+            path = rec["dir"] / f"labels_{f:06d}.npz"
+            try:
+                lab = _read_labels(path, ("pose_m", "pose_y"), len(rec["ycb_ids"]))
+                pose_m, pose_y = lab["pose_m"], lab["pose_y"]
+                if not pose_m.any():
+                    self._skip("no hand (pose_m all zero)")
+                    continue
+                if not pose_y[rec["grasp"]].any():
+                    self._skip("grasped object has no pose (pose_y row all zero)")
+                    continue
+                _require_finite(path, "pose_m", pose_m)
+                _require_finite(path, "pose_y", pose_y[rec["grasp"]], f" (grasped object, block {rec['grasp']})")
+            except DataError as e:
+                if not self.skip_bad_frames:
+                    raise DataError(f"{e}{_SKIP_HINT}") from e
+                self._bad(f, rec, "bad label file", e)
+                continue
+            kept.append(f)
         return kept
+
+    def _bad(self, f: int, rec: Dict[str, Any], reason: str, err: Exception) -> None:
+        self._skip(reason)
+        self.bad_frames.append(f"{rec['seq']}/{f:06d}: {reason}: {err}")
+        _log.debug("dexycb: skipping %s/%06d (%s): %s", rec["seq"], f, reason, err)
+
+    def _drop_bad_frames(self) -> None:
+        """``skip_bad_frames``: load every kept frame once and leave out (and count) the bad ones."""
+        entries, frames = [], []
+        for (si, f), fid in zip(self._entries, self._frames):
+            rec = self._seqinfo[si]
+            try:
+                self._load_frame(rec, f)
+            except _BadFrame as e:
+                self._bad(f, rec, e.reason, e.__cause__ or e)
+                continue
+            entries.append((si, f))
+            frames.append(fid)
+        self._entries, self._frames = entries, frames
 
     def _find_ycb(self, ycb_root) -> Optional[Path]:
         if ycb_root is not None or os.environ.get(ENV_VARS["ycb"]):
             root = resolve_root("ycb", ycb_root)
+            self.ycb_root_source = "the ycb_root argument" if ycb_root is not None else f"${ENV_VARS['ycb']}"
         elif (self.root / "models").is_dir():
-            root = self.root
+            root = self.root / "models"
+            self.ycb_root_source = "the models/ folder of the DexYCB root"
         else:
             _log.warning("dexycb: no YCB models (ycb_root, %s or <root>/models); crops pad the object centre by %.3f m",
                          ENV_VARS["ycb"], self.obj_radius)
@@ -363,51 +531,95 @@ class DexYCBDataset(FrameDataset):
             self._obj_points[name] = np.asarray(v, dtype=np.float64).reshape(-1, 3)
         return self._obj_points[name]
 
+    def _load_frame(self, rec: Dict[str, Any], f: int) -> Dict[str, Any]:
+        """Everything frame ``f`` of ``rec`` needs, checked: labels, RGB image and crop box.
+
+        Raises:
+            _BadFrame (a DataError naming the file and what is wrong; ``reason`` is its skip
+            category, the original error its ``__cause__``).
+        """
+        from hogan.render.camera import square_box
+
+        lab_path = rec["dir"] / f"labels_{f:06d}.npz"
+        try:
+            lab = _read_labels(lab_path, _ALL_LABEL_KEYS, len(rec["ycb_ids"]))
+            _require_finite(lab_path, "pose_m", lab["pose_m"])
+            pose_y = lab["pose_y"][rec["grasp"]]
+            _require_finite(lab_path, "pose_y", pose_y, f" (grasped object, block {rec['grasp']})")
+            _require_finite(lab_path, "joint_2d", lab["joint_2d"])
+            _require_finite(lab_path, "joint_3d", lab["joint_3d"])
+        except DataError as e:
+            raise _BadFrame("bad label file", e) from e
+        img_path = rec["dir"] / f"color_{f:06d}.jpg"
+        try:
+            rgb = read_image_file(require_path(img_path, "dexycb", "DexYCB colour image"), "DexYCB colour image")
+        except (DataError, MissingFileError) as e:
+            raise _BadFrame("bad colour image", e) from e
+        if lab["seg"].shape != rgb.shape[:2]:
+            e = DataError(f"{lab_path}: key 'seg' has shape {lab['seg'].shape}, the image {img_path.name} "
+                          f"{rgb.shape[:2]}")
+            raise _BadFrame("bad label file", e) from e
+        K = rec["K"]
+        R, t = pose_y[:, :3], pose_y[:, 3]
+        try:
+            if not t[2] > 0:
+                raise DataError(f"{lab_path}: degenerate frame: the grasped object's translation (key 'pose_y', "
+                                f"block {rec['grasp']}) has z = {t[2]:.4g}, not in front of the camera")
+            obj_pts = self._object_points(rec["obj_name"])
+            if obj_pts is None:
+                c = K @ t
+                u = c[:2] / c[2]
+                r = self.obj_radius * np.array([K[0, 0], K[1, 1]]) / t[2]
+                obj_uv = np.array([u - r, u + r])
+            else:
+                p = (obj_pts @ R.T + t) @ K.T
+                if not (p[:, 2] > 0).all():
+                    raise DataError(f"{lab_path}: degenerate frame: {int((~(p[:, 2] > 0)).sum())} vertices of the "
+                                    f"{rec['obj_name']} model are not in front of the camera under key 'pose_y'")
+                obj_uv = p[:, :2] / p[:, 2:3]
+            # Box points in continuous image coordinates (OpenCV pixel centre u sits at u + 0.5).
+            try:
+                box = square_box(np.concatenate([lab["joint_2d"], obj_uv], 0) + 0.5, scale=self.crop_scale)
+            except ValueError as e:
+                raise DataError(f"{lab_path}: degenerate frame: no crop box from 'joint_2d' and the object ({e})") from e
+            h, w = rgb.shape[:2]
+            x0, y0, bw, bh = box
+            if not (np.isfinite(box).all() and x0 < w and y0 < h and x0 + bw > 0 and y0 + bh > 0):
+                raise DataError(f"{lab_path}: degenerate frame: the crop box {tuple(round(v, 2) for v in box)} from "
+                                f"'joint_2d' and the object does not overlap the {w}x{h} image")
+        except DataError as e:
+            raise _BadFrame("degenerate frame", e) from e
+        return {"lab": lab, "pose_y": pose_y, "box": box, "rgb": rgb}
+
     def __getitem__(self, index: int) -> Dict[str, Any]:
         """The sample at ``index``: the contract keys plus ``mask_hand``, ``mask_obj``,
-        ``crop_box``, ``hand_joints`` and ``source``; float32, OpenCV frame, metres."""
-        import cv2
+        ``crop_box``, ``hand_joints`` and ``source``; float32, OpenCV frame, metres.
 
-        from hogan.render.camera import crop_intrinsics, square_box
+        Raises:
+            DataError: naming the file: a bad label file, a missing / truncated colour image or a
+                degenerate frame (see the module docstring; never with ``skip_bad_frames=True``,
+                which has left such frames out).
+        """
+        from hogan.render.camera import crop_intrinsics
 
         i = self._check_index(index)
         si, f = self._entries[i]
         rec = self._seqinfo[si]
-        lab_path = rec["dir"] / f"labels_{f:06d}.npz"
-        with np.load(lab_path) as lab:
-            missing = [k for k in ("pose_m", "pose_y", "joint_2d", "joint_3d", "seg") if k not in lab.files]
-            if missing:
-                raise ValueError(f"{lab_path}: missing arrays {missing}; present: {lab.files}")
-            pose_m = np.asarray(lab["pose_m"], dtype=np.float64).reshape(51)
-            pose_y = np.asarray(lab["pose_y"], dtype=np.float64)[rec["grasp"]]
-            joint_2d = np.asarray(lab["joint_2d"], dtype=np.float64).reshape(21, 2)
-            joint_3d = np.asarray(lab["joint_3d"], dtype=np.float64).reshape(21, 3)
-            seg = np.asarray(lab["seg"])
+        try:
+            fr = self._load_frame(rec, f)
+        except _BadFrame as e:
+            cause = e.__cause__
+            kind = type(cause) if isinstance(cause, (DataError, MissingFileError)) else DataError
+            raise kind(f"{cause}{_SKIP_HINT}") from cause
+        lab, box, rgb = fr["lab"], fr["box"], fr["rgb"]
+        pose_m, joint_3d, seg, pose_y = lab["pose_m"], lab["joint_3d"], lab["seg"], fr["pose_y"]
         K = rec["K"]
         R, t = pose_y[:, :3], pose_y[:, 3]
-        obj_pts = self._object_points(rec["obj_name"])
-        if obj_pts is None:
-            c = K @ t
-            u = c[:2] / c[2]
-            r = self.obj_radius * np.array([K[0, 0], K[1, 1]]) / t[2]
-            obj_uv = np.array([u - r, u + r])
-        else:
-            p = (obj_pts @ R.T + t) @ K.T
-            obj_uv = p[:, :2] / p[:, 2:3]
-        # Box points in continuous image coordinates (OpenCV pixel centre u sits at u + 0.5).
-        box = square_box(np.concatenate([joint_2d, obj_uv], 0) + 0.5, scale=self.crop_scale)
-
-        img_path = rec["dir"] / f"color_{f:06d}.jpg"
-        bgr = cv2.imread(str(img_path), cv2.IMREAD_COLOR)
-        if bgr is None:
-            raise DataPathError(f"missing or unreadable DexYCB colour image {str(img_path)!r}")
-        if seg.shape != bgr.shape[:2]:
-            raise ValueError(f"{lab_path}: seg shape {seg.shape} differs from the image {bgr.shape[:2]}")
         side = rec["side"]
         pose = pca_to_full_pose(pose_m[:48], *self._pca[side])
         size = self.image_size
         return {
-            "image": image_to_tensor(crop_and_resize(bgr, box, size)),
+            "image": image_to_tensor(crop_and_resize(rgb, box, size)[:, :, ::-1]),
             "K": to_float32(crop_intrinsics(K, box, size), (3, 3), "K"),
             "hand_pose": to_float32(pose, (48,), "hand_pose"),
             "hand_betas": to_float32(rec["betas"], (10,), "betas"),
@@ -425,3 +637,11 @@ class DexYCBDataset(FrameDataset):
             "has_hand_pose": True,
             "source": self.name,
         }
+
+
+class _BadFrame(DataError):
+    """A bad frame (the message names the file); ``reason`` is its ``skipped`` category."""
+
+    def __init__(self, reason: str, err: Exception) -> None:
+        super().__init__(str(err))
+        self.reason = reason

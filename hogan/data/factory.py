@@ -18,6 +18,8 @@ import inspect
 import os
 from typing import Any, Dict, Mapping, Tuple
 
+from hogan.utils.errors import ConfigError, MissingFileError
+
 __all__ = ["resolve_dataset_args", "build_frame_dataset", "build_pair_dataset", "build_assets"]
 
 _NOT_ARGS = ("self", "split")
@@ -109,8 +111,15 @@ def build_assets(data, base=None) -> Tuple[Any, Dict[str, Any]]:
     Synthetic data: the procedural objects the dataset was generated with (from its ``info``, or
     ``data.objects`` / every procedural object) at the dataset's face budget, and the dataset's
     hand model. Real data: the YCB models of ``data.objects`` (or of the objects ``base`` shows,
-    sampled over ~200 frames) from ``data.ycb_root`` / ``$HOGAN_YCB_ROOT``, and the MANO right hand
-    at ``data.hand_model`` (full pose, flat hand mean, as the annotations use it).
+    sampled over ~200 frames), and the MANO right hand at ``data.hand_model`` (full pose, flat hand
+    mean, as the annotations use it). The YCB root is the dataset's own (``base.ycb_root``: the
+    DexYCB and HO-3D loaders expose the folder their crops used) when it knows one, else
+    ``data.ycb_root`` (environment variables expanded), else ``$HOGAN_YCB_ROOT``.
+
+    Raises:
+        MissingFileError (a FileNotFoundError): a YCB model is missing; the message says which
+            root was used and where it came from (and lists the models under it).
+        ConfigError: ``data.ycb_root`` / ``data.hand_model`` name an unset environment variable.
     """
     from hogan.hand import load_hand_model
 
@@ -136,11 +145,33 @@ def build_assets(data, base=None) -> Tuple[Any, Dict[str, Any]]:
     if not names:
         raise ValueError("data.objects is empty and no dataset was given to list the objects; "
                          "set data.objects=[name, ...]")
-    ycb_root = os.path.expandvars(data.ycb_root) if data.ycb_root else None
-    objects = {n: load_ycb_object(n, root=ycb_root, max_faces=data.obj_max_faces) for n in names}
+    ycb_root, source = _ycb_root(data, base)
+    objects = {}
+    for n in names:
+        try:
+            objects[n] = load_ycb_object(n, root=ycb_root, max_faces=data.obj_max_faces)
+        except FileNotFoundError as e:
+            where = f"YCB root {str(ycb_root)!r} (from {source})" if ycb_root is not None else \
+                "no YCB root (the dataset knows none, data.ycb_root and $HOGAN_YCB_ROOT are unset)"
+            raise MissingFileError(f"the YCB model of object {n!r} is missing, using {where}: {e}") from e
     hand_path = os.path.expandvars(data.hand_model)
     if "$" in hand_path:
-        raise ValueError(f"data.hand_model={data.hand_model!r}: set the environment variable it names "
-                         f"(the MANO folder holding MANO_RIGHT.pkl) or give the path directly")
+        raise ConfigError(f"data.hand_model={data.hand_model!r}: set the environment variable it names "
+                          f"(the MANO folder holding MANO_RIGHT.pkl) or give the path directly")
     hand = load_hand_model(hand_path, use_pca=False, flat_hand_mean=True)
     return hand, objects
+
+
+def _ycb_root(data, base) -> Tuple[Any, str]:
+    """``(root or None, where it came from)``: the dataset's ``ycb_root``, ``data.ycb_root``, ``$HOGAN_YCB_ROOT``."""
+    known = getattr(base, "ycb_root", None)
+    if known is not None:
+        return os.fspath(known), f"the {data.name} dataset's ycb_root"
+    if data.ycb_root:
+        root = os.path.expandvars(data.ycb_root)
+        if "$" in root:
+            raise ConfigError(f"data.ycb_root={data.ycb_root!r}: set the environment variable it names "
+                              "(the YCB root holding models/) or give the path directly")
+        return root, "data.ycb_root"
+    env = os.environ.get("HOGAN_YCB_ROOT")
+    return (env, "$HOGAN_YCB_ROOT") if env else (None, "nothing")

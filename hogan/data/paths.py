@@ -11,6 +11,8 @@ import os
 from pathlib import Path
 from typing import Optional, Sequence, Union
 
+from hogan.utils.errors import MissingFileError
+
 __all__ = [
     "DataPathError",
     "ENV_VARS",
@@ -47,14 +49,18 @@ LAYOUTS = {
     "ycb": "<YCB_ROOT>/models/<NNN_name>/textured_simple.obj (+ .mtl, texture_map.png), or <YCB_ROOT> "
     "being the models/ folder itself",
     "mano": (
-        "<MANO_DIR>/MANO_RIGHT.pkl (and MANO_LEFT.pkl), or the same files under "
-        "<MANO_DIR>/models/, <MANO_DIR>/mano/ or <MANO_DIR>/mano/models/ (mano_v1_2 archive, smplx, manopth)"
+        "<MANO_DIR>/MANO_RIGHT.pkl (and MANO_LEFT.pkl), or the same files under <MANO_DIR>/models/, "
+        "<MANO_DIR>/mano/, <MANO_DIR>/mano/models/ or <MANO_DIR>/models/mano/ (mano_v1_2 archive, smplx, "
+        "manopth); or the path of the .pkl itself"
     ),
 }
 
 
-class DataPathError(FileNotFoundError):
-    """A dataset or model root is unset, or a file or folder it must contain is missing."""
+class DataPathError(MissingFileError):
+    """A dataset or model root is unset, or a file or folder it must contain is missing.
+
+    A :class:`~hogan.utils.errors.MissingFileError` (so also a ``FileNotFoundError``).
+    """
 
 
 def _describe(kind: str) -> str:
@@ -114,24 +120,51 @@ def require_path(path: PathLike, kind: str, what: str, is_dir: bool = False) -> 
 
 
 def mano_model_path(side: str = "right", mano_dir: Optional[PathLike] = None) -> Path:
-    """The path of ``MANO_RIGHT.pkl`` / ``MANO_LEFT.pkl``.
+    """The path of ``MANO_RIGHT.pkl`` / ``MANO_LEFT.pkl``, from a folder or from the ``.pkl`` itself.
+
+    Accepts what ``data.hand_model`` and :func:`hogan.hand.mano.find_mano_file` accept:
+
+    - a folder holding the file directly or in ``models/``, ``mano/``, ``mano/models/`` or
+      ``models/mano/`` (the layouts of the official archive, of manopth and of smplx; the
+      search order of :data:`hogan.hand.mano.MANO_SUBFOLDERS`);
+    - a ``.pkl`` file. ``MANO_RIGHT.pkl`` given while ``side="left"`` is asked for (or the
+      reverse) means its sibling ``MANO_LEFT.pkl`` in the same folder, which must exist; a file
+      with any other name is returned for either side, as ``find_mano_file`` does.
 
     Args:
         side: ``"right"`` or ``"left"``.
-        mano_dir: folder holding the file directly or in ``models/``, ``mano/`` or
-            ``mano/models/`` (the layouts of the official archive, of manopth and of smplx);
-            ``None`` reads ``HOGAN_MANO_DIR``.
+        mano_dir: the folder or file; ``None`` reads ``HOGAN_MANO_DIR`` (a folder or file too).
 
     Raises:
         ValueError: bad ``side``.
-        DataPathError: the folder is unset or missing, or none of the candidate files exists
-            (the message lists every candidate tried).
+        DataPathError: the path is unset or missing, a ``.pkl`` path that does not exist, the
+            other side's sibling file missing, or a folder in which none of the candidate files
+            exists (the message lists every candidate tried).
     """
     if side not in ("right", "left"):
         raise ValueError(f"side must be 'right' or 'left', got {side!r}")
-    root = resolve_root("mano", mano_dir)
+    var = ENV_VARS["mano"]
+    given = mano_dir if mano_dir is not None else (os.environ.get(var) or None)
+    source = "the explicit argument" if mano_dir is not None else f"environment variable {var}"
     name = f"MANO_{side.upper()}.pkl"
-    candidates: Sequence[Path] = (root / name, root / "models" / name, root / "mano" / name, root / "mano" / "models" / name)
+    if given is not None:
+        path = Path(given).expanduser().absolute()
+        if path.is_file():
+            named = {"mano_right.pkl": "right", "mano_left.pkl": "left"}.get(path.name.lower())
+            if named is None or named == side:
+                return path
+            sibling = path.parent / name
+            if sibling.is_file():
+                return sibling
+            raise DataPathError(f"the MANO file {str(path)!r} (from {source}) is the {named} hand, and the "
+                                f"{side} hand's {name} is not next to it: {str(sibling)!r} does not exist.\n"
+                                + _describe("mano"))
+        if path.suffix.lower() == ".pkl" and not path.exists():
+            raise DataPathError(f"MANO model file {str(path)!r} (from {source}) does not exist.\n" + _describe("mano"))
+    root = resolve_root("mano", mano_dir)
+    from hogan.hand.mano import MANO_SUBFOLDERS
+
+    candidates: Sequence[Path] = [root.joinpath(*sub, name) for sub in MANO_SUBFOLDERS]
     for c in candidates:
         if c.is_file():
             return c

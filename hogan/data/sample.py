@@ -42,10 +42,13 @@ from __future__ import annotations
 
 import abc
 import math
-from typing import Any, Dict, Mapping, Sequence
+import os
+from typing import Any, Dict, Mapping, Optional, Sequence, Union
 
 import numpy as np
 import torch
+
+from hogan.utils.errors import DataError, MissingFileError
 
 __all__ = [
     "REQUIRED_TENSORS",
@@ -58,6 +61,8 @@ __all__ = [
     "mask_to_tensor",
     "to_float32",
     "crop_and_resize",
+    "read_image_file",
+    "read_mask_file",
     "FrameDataset",
 ]
 
@@ -249,6 +254,154 @@ def to_float32(x: Any, shape: Sequence[int], name: str) -> torch.Tensor:
         raise ValueError(f"{name} has non-finite values")
     return torch.from_numpy(a.astype(np.float32))
 
+
+
+_JPEG_MAGIC = b"\xff\xd8"
+_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+#: JPEG markers without a length field: TEM and the restart markers RST0-RST7.
+_JPEG_STANDALONE = {0x01, *range(0xD0, 0xD8)}
+
+
+def _jpeg_problem(data: bytes) -> Optional[str]:
+    """Why the JPEG bytes ``data`` are incomplete (None when the end-of-image marker is reached).
+
+    Walks the marker segments from SOI: each segment's length must fit in the file; after each
+    start-of-scan the entropy-coded data runs to the next marker that is neither a stuffed
+    ``FF 00`` nor a restart marker. A file cut anywhere before its EOI (``FF D9``) fails.
+    Bytes after the EOI (camera trailers) are allowed.
+    """
+    n, i = len(data), 2
+    while True:
+        while i + 1 < n and data[i] == 0xFF and data[i + 1] == 0xFF:  # fill bytes before a marker
+            i += 1
+        if i + 1 >= n:
+            return f"it ends at byte {n} before the end-of-image marker (truncated)"
+        if data[i] != 0xFF:
+            return f"byte {i} should start a marker but is 0x{data[i]:02x} (corrupt)"
+        marker = data[i + 1]
+        if marker == 0xD9:
+            return None
+        if marker in _JPEG_STANDALONE:
+            i += 2
+            continue
+        if i + 4 > n:
+            return f"it ends at byte {n} inside the header of marker 0xff{marker:02x} (truncated)"
+        end = i + 2 + int.from_bytes(data[i + 2:i + 4], "big")
+        if end > n:
+            return f"segment 0xff{marker:02x} at byte {i} needs {end} bytes, the file has {n} (truncated)"
+        i = end
+        if marker != 0xDA:  # not start-of-scan: the next marker follows the segment directly
+            continue
+        while True:  # entropy-coded data: skip FF 00 (stuffing) and FF D0-D7 (restarts)
+            i = data.find(b"\xff", i)
+            if i < 0 or i + 1 >= n:
+                return f"its scan data stops at byte {n} before the end-of-image marker (truncated)"
+            nxt = data[i + 1]
+            if nxt == 0x00 or 0xD0 <= nxt <= 0xD7 or nxt == 0xFF:
+                i += 1 if nxt == 0xFF else 2
+                continue
+            break
+
+
+def _png_problem(data: bytes) -> Optional[str]:
+    """Why the PNG bytes ``data`` are incomplete (None when every chunk fits and IEND is reached).
+
+    Walks the chunks after the signature: each ``length, type, data, CRC`` must fit in the file,
+    the first chunk must be IHDR, an IDAT must come before IEND. (Chunk CRCs are left to the
+    decoder, which rejects a bad one in the image data.)
+    """
+    n, i, seen_idat, first = len(data), 8, False, True
+    while True:
+        if i + 8 > n:
+            return f"it ends at byte {n} before the IEND chunk (truncated)"
+        length = int.from_bytes(data[i:i + 4], "big")
+        kind = data[i + 4:i + 8]
+        if first and kind != b"IHDR":
+            return f"its first chunk is {kind!r}, not IHDR (corrupt)"
+        first = False
+        end = i + 12 + length
+        if end > n:
+            return f"chunk {kind.decode('latin1')!r} at byte {i} needs {end} bytes, the file has {n} (truncated)"
+        if kind == b"IDAT":
+            seen_idat = True
+        elif kind == b"IEND":
+            return None if seen_idat else "it has no image data (IDAT) before IEND (corrupt)"
+        i = end
+
+
+def _read_checked_image_bytes(path: Union[str, os.PathLike], what: str) -> bytes:
+    """The bytes of image file ``path`` after the completeness checks of :func:`read_image_file`."""
+    p = os.fspath(path)
+    if not os.path.exists(p):
+        raise MissingFileError(f"missing {what} file {p!r}")
+    if not os.path.isfile(p):
+        raise DataError(f"{what} {p!r} is not a file")
+    try:
+        with open(p, "rb") as f:
+            data = f.read()
+    except OSError as e:
+        raise DataError(f"cannot read {what} file {p!r}: {e.strerror or e}") from e
+    if not data:
+        raise DataError(f"{what} file {p!r} is empty (0 bytes); re-extract or re-download it")
+    problem = None
+    if data.startswith(_JPEG_MAGIC):
+        problem = _jpeg_problem(data)
+        kind = "JPEG"
+    elif data.startswith(_PNG_MAGIC):
+        problem = _png_problem(data)
+        kind = "PNG"
+    if problem is not None:
+        raise DataError(f"{what} file {p!r} is not a complete {kind} image: {problem}; "
+                        "re-extract or re-download it")
+    return data
+
+
+def _decode(data: bytes, path: Union[str, os.PathLike], what: str, flags: int) -> np.ndarray:
+    import cv2
+
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
+    if img is None or img.size == 0:
+        raise DataError(f"{what} file {os.fspath(path)!r} ({len(data)} bytes) cannot be decoded as an image "
+                        "(corrupt or not an image format OpenCV reads)")
+    return img
+
+
+def read_image_file(path: Union[str, os.PathLike], what: str = "image") -> np.ndarray:
+    """Read an image file completely, as ``(H, W, 3)`` uint8 **RGB** (``[:, :, ::-1]`` for BGR).
+
+    The pixels are exactly those of ``cv2.imread(path, cv2.IMREAD_COLOR)`` in RGB order (EXIF
+    orientation applied, grey / palette / alpha images converted to 3 channels, 16-bit scaled to
+    8-bit), but a file that ``cv2.imread`` would silently return partly grey is refused: a JPEG
+    must reach its end-of-image marker through well-formed segments and scan data, a PNG must
+    have every chunk complete up to IEND (see ``_jpeg_problem`` / ``_png_problem``). Other
+    formats are only required to decode. The process-wide ``PIL.ImageFile.LOAD_TRUNCATED_IMAGES``
+    setting plays no part.
+
+    Args:
+        path: the image file.
+        what: what the file is, for messages (e.g. ``"DexYCB colour image"``).
+
+    Raises:
+        MissingFileError: ``path`` does not exist.
+        DataError: naming the file: not a regular file, unreadable, empty, a truncated or
+            malformed JPEG / PNG, or not decodable.
+    """
+    import cv2
+
+    bgr = _decode(_read_checked_image_bytes(path, what), path, what, cv2.IMREAD_COLOR)
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)  # a pure channel swap, faster than a flipped copy
+
+
+def read_mask_file(path: Union[str, os.PathLike], what: str = "mask") -> np.ndarray:
+    """Read a single-channel (mask / label / grey) image file completely, as ``(H, W)`` uint8.
+
+    The pixels are those of ``cv2.imread(path, cv2.IMREAD_GRAYSCALE)`` (a colour file is converted
+    to grey, 16-bit scaled to 8-bit); the completeness checks and errors are those of
+    :func:`read_image_file`.
+    """
+    import cv2
+
+    return _decode(_read_checked_image_bytes(path, what), path, what, cv2.IMREAD_GRAYSCALE)
 
 
 def crop_and_resize(image: np.ndarray, box: Sequence[float], size: int, nearest: bool = False) -> np.ndarray:

@@ -7,7 +7,9 @@ Reading (:func:`read_mano_pkl`). ``MANO_RIGHT.pkl`` / ``MANO_LEFT.pkl`` are Pyth
 matrix. Neither chumpy (broken on numpy >= 1.24) nor scipy is needed: a restricted unpickler
 maps those classes to inert stand-ins that only keep their pickled state, evaluates them to
 dense numpy arrays, and refuses every global that is not on a short allow-list (a pickle can
-otherwise run arbitrary code). Files already "cleaned" to plain arrays load through the same path.
+otherwise run arbitrary code): the one data-pickle allow-list of
+:class:`hogan.utils.safe_pickle.SafeUnpickler` plus the chumpy and CSC stand-ins. Files already
+"cleaned" to plain arrays load through the same path.
 
 Layer (:class:`MANOLayer`, built by :func:`load_mano`): shape and pose blend shapes plus linear
 blend skinning (:func:`hogan.hand.lbs.lbs`), the root rotation about the wrist joint
@@ -37,6 +39,8 @@ import torch
 from hogan.hand.joints import MANO_PARENTS, tip_vertex_ids
 from hogan.hand.output import HandModel, HandOutput
 from hogan.utils.checks import check_tensor
+from hogan.utils.errors import DataError, UnsafeFileError
+from hogan.utils.safe_pickle import SafeUnpickler
 
 __all__ = [
     "MANO_ENV_VAR", "MANO_SUBFOLDERS", "NUM_VERTS", "NUM_FACES", "NUM_JOINTS", "NUM_BETAS", "NUM_HAND_POSE",
@@ -165,27 +169,10 @@ def _chumpy_stub(module: str, name: str) -> type:
     return _STUB_CLASSES[full]
 
 
-def _numpy_global(name: str) -> Any:
-    # numpy 2 moved numpy.core to numpy._core; resolve without importing the deprecated alias.
-    core = getattr(np, "_core", None)
-    multiarray = getattr(core, "multiarray", None) if core is not None else None
-    if multiarray is None:
-        multiarray = np.core.multiarray
-    return getattr(multiarray, name)
-
-
-def _allowed_global(module: str, name: str) -> Any:
-    """The object a MANO pickle may reference as ``module.name``, or None if it is not allowed."""
-    if module in ("numpy.core.multiarray", "numpy._core.multiarray") and name in ("_reconstruct", "scalar"):
-        return _numpy_global(name)
-    if module == "numpy" and name in ("ndarray", "dtype"):
-        return getattr(np, name)
-    if module in ("__builtin__", "builtins") and name == "set":
-        return set
-    if module == "_codecs" and name == "encode":
-        # Python 3 writes bytes (numpy buffers) in protocol-2 pickles as _codecs.encode(str, "latin1").
-        import codecs
-        return codecs.encode
+def _mano_extra_global(module: str, name: str) -> Any:
+    """The globals a MANO pickle needs beyond :func:`hogan.utils.safe_pickle.allowed_global`
+    (numpy arrays, ``set``, ``_codecs.encode``): chumpy classes and the SciPy CSC class, mapped to
+    inert stand-ins. None for anything else."""
     if module == "chumpy" or module.startswith("chumpy."):
         return _chumpy_stub(module, name)
     if module in ("scipy.sparse.csc", "scipy.sparse._csc") and name in ("csc_matrix", "csc_array"):
@@ -193,29 +180,26 @@ def _allowed_global(module: str, name: str) -> Any:
     return None
 
 
-class _RefusedGlobal(pickle.UnpicklingError):
-    """A pickle referenced a global outside the allow-list."""
+class _MANOUnpickler(SafeUnpickler):
+    """The allow-listed :class:`~hogan.utils.safe_pickle.SafeUnpickler` plus the MANO stand-ins.
 
-
-class _MANOUnpickler(pickle.Unpickler):
-    """Unpickler that only resolves the globals a MANO pickle needs (see :func:`_allowed_global`)."""
+    Resolves the data-pickle allow-list and :func:`_mano_extra_global`; any other global (or a
+    persistent id) raises :class:`~hogan.utils.errors.UnsafeFileError` naming the file and the
+    global before anything is built from it. Python 2 byte strings are read as latin1.
+    """
 
     def __init__(self, file: io.BufferedIOBase, source: str) -> None:
-        super().__init__(file, encoding="latin1")
-        self._source = source
+        super().__init__(file, source, extra_globals=_mano_extra_global, what="a MANO pickle", encoding="latin1")
 
     def find_class(self, module: str, name: str) -> Any:
-        obj = _allowed_global(module, name)
-        if obj is None:
-            raise _RefusedGlobal(
+        try:
+            return super().find_class(module, name)
+        except UnsafeFileError:
+            raise UnsafeFileError(
                 f"{self._source}: refusing to load the global '{module}.{name}'. A MANO pickle only "
                 "references numpy arrays, chumpy objects and a SciPy CSC matrix; this file is not a "
                 "MANO model or may be malicious. Use the official MANO_RIGHT.pkl / MANO_LEFT.pkl."
-            )
-        return obj
-
-    def persistent_load(self, pid: Any) -> Any:
-        raise _RefusedGlobal(f"{self._source}: persistent ids are not allowed in a MANO pickle")
+            ) from None
 
 
 def _state_dict(obj: _PickledState, source: str, key: str) -> dict:
@@ -376,8 +360,11 @@ def read_mano_pkl(
 
     Raises:
         FileNotFoundError: no file (the message says where MANO comes from).
-        pickle.UnpicklingError: the pickle references a global outside the allow-list
-            (numpy array reconstruction, ``set``, chumpy classes, the SciPy CSC class).
+        UnsafeFileError (a ``pickle.UnpicklingError``): the pickle references a global outside
+            the allow-list (that of :mod:`hogan.utils.safe_pickle` -- numpy arrays, ``set`` and a
+            few other inert builtins -- plus chumpy classes and the SciPy CSC class, both mapped
+            to inert stand-ins), naming the file and the global; nothing was run.
+        DataError (a ``ValueError``): the file is not a complete pickle.
         KeyError / ValueError: a missing key, a wrong shape or dtype (see
             :func:`validate_mano_dict`).
     """
@@ -385,11 +372,12 @@ def read_mano_pkl(
     with open(file, "rb") as fh:
         try:
             raw = _MANOUnpickler(fh, file).load()
-        except _RefusedGlobal:
+        except UnsafeFileError:
             raise
         except (pickle.UnpicklingError, EOFError, ValueError, TypeError, AttributeError, IndexError,
                 KeyError) as exc:
-            raise ValueError(f"{file}: not a readable MANO pickle ({type(exc).__name__}: {exc})") from exc
+            raise DataError(f"{file}: not a readable MANO pickle ({type(exc).__name__}: {exc}); the file "
+                            "is truncated or corrupt") from exc
     if not isinstance(raw, dict):
         raise ValueError(f"{file}: a MANO pickle holds a dict, got {type(raw).__name__}")
     out: Dict[str, Union[np.ndarray, str]] = {}

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Dict, Optional, Tuple, Union
+from typing import Dict, List, Optional, Tuple, Union
 
 import cv2
 import numpy as np
@@ -25,10 +25,11 @@ import trimesh
 from PIL import Image
 
 from hogan.objects.mesh import ObjectMesh, merge_vertices
+from hogan.utils.errors import DataError, MissingFileError
 
 __all__ = [
     "YCB_ROOT_ENV", "DEXYCB_YCB_CLASSES", "DEXYCB_OBJECTS", "HO3D_OBJECTS", "HOGAN_HO3D_OBJECTS",
-    "resolve_ycb_folder", "load_ycb_object", "load_ycb_points", "save_ycb_object",
+    "resolve_ycb_folder", "list_ycb_models", "load_ycb_object", "load_ycb_points", "save_ycb_object",
 ]
 
 YCB_ROOT_ENV = "HOGAN_YCB_ROOT"
@@ -66,6 +67,28 @@ _WHERE_FROM = (
 PathLike = Union[str, os.PathLike]
 
 
+def list_ycb_models(root: PathLike) -> List[str]:
+    """Names of the model folders under a YCB root: the sub-folders of ``<root>/models`` and of
+    ``<root>`` that hold ``textured_simple.obj``, sorted (empty when ``root`` is not a folder)."""
+    r = Path(root)
+    found = set()
+    for base in (r / "models", r):
+        if base.is_dir():
+            try:
+                found.update(c.name for c in base.iterdir() if (c / OBJ_NAME).is_file())
+            except OSError:
+                continue
+    return sorted(found)
+
+
+def _known_models(root: Path) -> str:
+    names = list_ycb_models(root)
+    if not names:
+        return f"no model folder (one holding {OBJ_NAME}) was found under {root} or {root / 'models'}"
+    shown = ", ".join(names[:40]) + (f", ... ({len(names) - 40} more)" if len(names) > 40 else "")
+    return f"models found under {root}: {shown}"
+
+
 def resolve_ycb_folder(name_or_folder: PathLike, root: Optional[PathLike] = None) -> Path:
     """The object folder that holds ``textured_simple.obj``.
 
@@ -76,31 +99,39 @@ def resolve_ycb_folder(name_or_folder: PathLike, root: Optional[PathLike] = None
             the ``models/`` folder itself (``<root>/<name>``). Default: ``$HOGAN_YCB_ROOT``.
 
     Raises:
-        FileNotFoundError: naming every path tried and where the models come from.
+        MissingFileError (a ``FileNotFoundError``): no root, a root that is not a folder, or no
+            folder for the name; the message names every folder tried, where the root came from,
+            the models that *are* under it (:func:`list_ycb_models`) and where the models come from.
     """
     p = Path(name_or_folder)
     if p.is_dir():
         return p
     looks_like_path = os.sep in str(name_or_folder) or (os.altsep is not None and os.altsep in str(name_or_folder))
     if looks_like_path:
-        raise FileNotFoundError(f"YCB object folder {p} does not exist. {_WHERE_FROM}")
+        raise MissingFileError(f"YCB object folder {p} does not exist. {_WHERE_FROM}")
+    source = "the root argument"
     if root is None:
         root = os.environ.get(YCB_ROOT_ENV)
+        source = f"${YCB_ROOT_ENV}"
         if not root:
-            raise FileNotFoundError(
+            raise MissingFileError(
                 f"cannot locate YCB object '{name_or_folder}': no root given and {YCB_ROOT_ENV} is not set. {_WHERE_FROM}")
     r = Path(root)
+    if not r.is_dir():
+        raise MissingFileError(f"cannot locate YCB object '{name_or_folder}': the YCB root {r} (from {source}) "
+                               f"is not a folder. {_WHERE_FROM}")
     tried = [r / "models" / str(name_or_folder), r / str(name_or_folder)]
     for cand in tried:
         if cand.is_dir():
             return cand
-    raise FileNotFoundError(
-        f"YCB object folder for '{name_or_folder}' not found: tried {tried[0]} and {tried[1]}. {_WHERE_FROM}")
+    raise MissingFileError(
+        f"YCB object folder for '{name_or_folder}' not found: tried {tried[0]} and {tried[1]} (YCB root from "
+        f"{source}); {_known_models(r)}. {_WHERE_FROM}")
 
 
 def _require_file(path: Path) -> Path:
     if not path.is_file():
-        raise FileNotFoundError(f"missing YCB model file {path}. {_WHERE_FROM}")
+        raise MissingFileError(f"missing YCB model file {path}. {_WHERE_FROM}")
     return path
 
 
@@ -122,28 +153,33 @@ def load_ycb_object(name_or_folder: PathLike, root: Optional[PathLike] = None, m
         ``v`` up), ``face_uvs (F, 3)``, ``texture (3, Ht, Wt)`` float32 in ``[0, 1]``, row 0 on top.
 
     Raises:
-        FileNotFoundError: the folder, ``textured_simple.obj`` or ``texture_map.png`` is missing
-            (the message names the exact path).
-        ValueError: the OBJ has no texture coordinates, UVs far outside ``[0, 1]`` or a size that
-            is not plausible in metres (e.g. BOP ``ycbv`` models in millimetres).
+        MissingFileError (a ``FileNotFoundError``): the folder, ``textured_simple.obj`` or
+            ``texture_map.png`` is missing (the message names the exact path; for an unknown
+            name it lists the models found under the root).
+        DataError (a ``ValueError``) naming the file: an OBJ trimesh cannot parse, one with no
+            texture coordinates, UVs far outside ``[0, 1]`` or a size that is not plausible in
+            metres (e.g. BOP ``ycbv`` models in millimetres), or an unreadable texture image.
     """
     folder = resolve_ycb_folder(name_or_folder, root)
     obj_path = _require_file(folder / OBJ_NAME)
     tex_path = _require_file(folder / TEXTURE_NAME)
     # process=False keeps the file's faces and winding; trimesh still splits vertices per (v, vt).
-    tm = trimesh.load(str(obj_path), process=False, force="mesh", skip_materials=True)
-    uv = getattr(tm.visual, "uv", None)
-    if uv is None or len(uv) != len(tm.vertices):
-        raise ValueError(f"{obj_path} has no texture coordinates (vt) for its faces")
+    try:
+        tm = trimesh.load(str(obj_path), process=False, force="mesh", skip_materials=True)
+    except (ValueError, IndexError, KeyError, TypeError, AttributeError, UnicodeDecodeError) as e:
+        raise DataError(f"{obj_path}: not a readable OBJ mesh ({type(e).__name__}: {e})") from e
+    uv = getattr(getattr(tm, "visual", None), "uv", None)
+    if uv is None or len(uv) != len(tm.vertices) or len(tm.faces) == 0:
+        raise DataError(f"{obj_path} has no faces with texture coordinates (vt)")
     uv = np.asarray(uv, dtype=np.float64)
     lo, hi = float(uv.min()), float(uv.max())
     if lo < -1e-3 or hi > 1.0 + 1e-3:
-        raise ValueError(f"{obj_path}: texture coordinates span [{lo:.4g}, {hi:.4g}]; expected [0, 1] (no tiling)")
+        raise DataError(f"{obj_path}: texture coordinates span [{lo:.4g}, {hi:.4g}]; expected [0, 1] (no tiling)")
     split_faces = np.asarray(tm.faces, dtype=np.int64)
     verts, faces, kept = merge_vertices(np.asarray(tm.vertices, dtype=np.float64), split_faces, tol=merge_tol)
     extent = float((verts.max(0) - verts.min(0)).max())
     if extent > 1.0:
-        raise ValueError(f"{obj_path} is {extent:.4g} units across; YCB-Video models are in metres "
+        raise DataError(f"{obj_path} is {extent:.4g} units across; YCB-Video models are in metres "
                          "(BOP 'ycbv' models are in millimetres and use another frame: do not mix them)")
     uv_unique, uv_index = np.unique(uv, axis=0, return_inverse=True)
     face_uvs = uv_index.reshape(-1)[split_faces[kept]]
@@ -157,7 +193,11 @@ def load_ycb_object(name_or_folder: PathLike, root: Optional[PathLike] = None, m
 
 
 def _read_texture(path: Path, texture_size: Optional[int]) -> torch.Tensor:
-    img = np.asarray(Image.open(path).convert("RGB"))
+    try:
+        with Image.open(path) as im:
+            img = np.asarray(im.convert("RGB"))
+    except (OSError, SyntaxError, ValueError) as e:  # PIL: truncated (OSError), malformed PNG (SyntaxError)
+        raise DataError(f"{path}: not a readable texture image ({type(e).__name__}: {e})") from e
     if texture_size is not None:
         if not isinstance(texture_size, (int, np.integer)) or texture_size < 1:
             raise ValueError(f"texture_size must be None or a positive int, got {texture_size!r}")
@@ -168,12 +208,20 @@ def _read_texture(path: Path, texture_size: Optional[int]) -> torch.Tensor:
 
 
 def load_ycb_points(name_or_folder: PathLike, root: Optional[PathLike] = None) -> torch.Tensor:
-    """``points.xyz`` of a YCB model: ``(N, 3)`` float32 metres, model frame (a surface sample)."""
+    """``points.xyz`` of a YCB model: ``(N, 3)`` float32 metres, model frame (a surface sample).
+
+    Raises MissingFileError for a missing folder / file and DataError naming the file when it is
+    not ``x y z`` numbers per line (or holds non-finite ones)."""
     folder = resolve_ycb_folder(name_or_folder, root)
     path = _require_file(folder / POINTS_NAME)
-    pts = np.loadtxt(path, dtype=np.float64, ndmin=2)
+    try:
+        pts = np.loadtxt(path, dtype=np.float64, ndmin=2)
+    except ValueError as e:
+        raise DataError(f"{path}: not a list of 'x y z' numbers ({e})") from e
     if pts.shape[1] != 3:
-        raise ValueError(f"{path} must hold 'x y z' per line, got {pts.shape[1]} columns")
+        raise DataError(f"{path} must hold 'x y z' per line, got {pts.shape[1]} columns")
+    if not np.isfinite(pts).all():
+        raise DataError(f"{path} has non-finite coordinates")
     return torch.from_numpy(pts.astype(np.float32))
 
 

@@ -26,6 +26,11 @@ __all__ = [
     "make_ho3d_fixture",
     "make_dexycb_fixture",
     "rodrigues",
+    "write_ho3d_meta",
+    "read_ho3d_meta",
+    "TouchMarker",
+    "malicious_pickle_bytes",
+    "MALICIOUS_GLOBAL",
 ]
 
 #: The dot painted at each frame's projected object centre (BGR, as cv2 writes it): pure red.
@@ -399,3 +404,40 @@ def make_dexycb_fixture(root, seed: int = 0, with_models: bool = True) -> Dict:
         for cid in sorted(grasped):
             make_ycb_fixture(root, YCB_CLASSES[cid], seed=cid)
     return truth
+
+
+# ---------------------------------------------------------------------------------------------
+# Untrusted-file helpers (tests/reliability)
+
+
+def write_ho3d_meta(path, meta) -> None:
+    """Pickle ``meta`` to ``path`` as the HO-3D fixture does (protocol 2)."""
+    with open(path, "wb") as f:
+        pickle.dump(meta, f, protocol=2)
+
+
+def read_ho3d_meta(path):
+    """Plain ``pickle.load`` of a fixture meta file (only for files this module wrote)."""
+    with open(path, "rb") as f:
+        return pickle.load(f)
+
+
+class TouchMarker:
+    """Pickles as ``os.system("touch <marker>")``: loading it with ``pickle.load`` creates ``marker``."""
+
+    def __init__(self, marker) -> None:
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        import shlex
+
+        return (os.system, (f"touch {shlex.quote(self.marker)}",))
+
+
+#: The global a :class:`TouchMarker` pickle names (``posix.system`` on Linux).
+MALICIOUS_GLOBAL = f"{os.system.__module__}.{os.system.__name__}"
+
+
+def malicious_pickle_bytes(marker, key: str = "handPose") -> bytes:
+    """A protocol-2 pickle of an HO-3D-like dict whose ``key`` value runs ``touch marker`` on load."""
+    return pickle.dumps({"objName": "021_bleach_cleanser", key: TouchMarker(marker)}, protocol=2)

@@ -8,12 +8,13 @@ import pytest
 import torch
 
 from fixtures import (HO3D_KNOWN_K, HO3D_KNOWN_TRANS_GL, make_ho3d_fixture, make_mano_dir,
-                      rodrigues)
+                      read_ho3d_meta, rodrigues, write_ho3d_meta)
 from hogan.data import HO3DDataset, PairDataset, build_dataset, collate_samples, validate_sample
 from hogan.data.ho3d import (mano_root_joint_basis, matrix_to_rotvec, opengl_to_opencv_mano,
                              rotvec_to_matrix)
 from hogan.data.paths import DataPathError
 from hogan.render.camera import crop_affine
+from hogan.utils.errors import DataError
 
 D = np.diag([1.0, -1.0, -1.0])
 
@@ -239,3 +240,113 @@ def test_known_fixture_constants():
     # Guards the fixture itself: the known frame must project inside the 640x480 image.
     p = HO3D_KNOWN_K @ (D @ HO3D_KNOWN_TRANS_GL)
     assert 0 <= p[0] / p[2] < 640 and 0 <= p[1] / p[2] < 480
+
+
+def test_object_only_train_split_needs_no_mano(tree, train, monkeypatch):
+    """need_hand=False: no MANO anywhere, same frames / crops / images / objects, no hand pose."""
+    monkeypatch.delenv("HOGAN_MANO_DIR", raising=False)
+    ds = HO3DDataset(tree["root"], split="train", image_size=128, ycb_root=tree["ycb"], need_hand=False)
+    assert ds.has_hand_pose is False and ds.frame_ids() == train.frame_ids() and ds.skipped == train.skipped
+    assert ds.ycb_root == train.ycb_root == tree["ycb"].absolute()  # resolved, for the asset factory
+    for i in range(len(ds)):
+        s, ref = ds[i], train[i]
+        validate_sample(s, name=f"ho3d-objects[{i}]")
+        assert s["has_hand_pose"] is False and float(s["hand_pose"].abs().sum() + s["hand_trans"].abs().sum()) == 0.0
+        for key in ("image", "K", "obj_rot", "obj_trans", "crop_box", "hand_joints"):
+            torch.testing.assert_close(s[key], ref[key], atol=0, rtol=0)
+        assert s["obj_name"] == ref["obj_name"]
+    with pytest.raises(RuntimeError, match="need_hand=True"):
+        ds.root_joint(np.zeros(10))
+    with pytest.raises(ValueError, match="has_hand_pose=False"):
+        PairDataset(ds)
+    with pytest.raises(DataPathError, match="HOGAN_MANO_DIR"):  # the default still needs (and checks) MANO
+        HO3DDataset(tree["root"])
+    with pytest.raises(TypeError, match="need_hand"):
+        HO3DDataset(tree["root"], need_hand="no")
+
+
+def _rewrite(root, seq, fid, **changes):
+    path = root / "train" / seq / "meta" / f"{fid}.pkl"
+    meta = read_ho3d_meta(path)
+    meta.update(changes)
+    write_ho3d_meta(path, meta)
+    return path
+
+
+def test_degenerate_keypoints_are_skipped_and_counted(tree, tmp_path):
+    root = tmp_path / "HO3D_v3"
+    shutil.copytree(tree["root"], root)
+    # MC1/0000: every joint and corner at one point -> one pixel; MC1/0001: joints behind the camera
+    # (OpenGL z > 0 is OpenCV z < 0).
+    point = np.array([0.0, 0.0, -0.5])
+    _rewrite(root, "MC1", "0000", handJoints3D=np.tile(point, (21, 1)), objCorners3D=np.tile(point, (8, 1)))
+    meta = read_ho3d_meta(root / "train" / "MC1" / "meta" / "0001.pkl")
+    _rewrite(root, "MC1", "0001", handJoints3D=meta["handJoints3D"] * np.array([1, 1, -1]))
+    ds = HO3DDataset(root, mano_dir=tree["mano_dir"])
+    assert ds.frame_ids() == [("ABF10", "0000"), ("ABF10", "0001"), ("ABF10", "0002")]
+    assert ds.skipped == {"unannotated (meta values are None)": 1,
+                          "degenerate keypoints (all project to one pixel)": 1,
+                          "degenerate keypoints (at or behind the camera plane)": 1}
+    with pytest.raises(DataError, match="all 2 listed frames were skipped"):
+        HO3DDataset(root, mano_dir=tree["mano_dir"], sequences=["MC1"])
+
+
+@pytest.mark.parametrize("key, bad, expect", [
+    ("objName", 7, "non-empty string"),
+    ("objName", "", "non-empty string"),
+    ("camMat", np.zeros((3, 3)), "positive focal"),
+    ("camMat", np.eye(4), "shape (3, 3)"),
+    ("objRot", "abc", "numbers"),
+    ("objCorners3D", np.zeros((7, 3)), "shape (8, 3)"),
+])
+def test_invalid_meta_values_name_the_file_and_key(tree, tmp_path, key, bad, expect):
+    root = tmp_path / "HO3D_v3"
+    shutil.copytree(tree["root"], root)
+    path = _rewrite(root, "MC1", "0001", **{key: bad})
+    with pytest.raises(DataError) as err:
+        HO3DDataset(root, mano_dir=tree["mano_dir"])
+    msg = str(err.value)
+    assert str(path) in msg and repr(key) in msg and expect in msg, msg
+
+
+def test_evaluation_meta_is_checked_too(tree, tmp_path):
+    root = tmp_path / "HO3D_v3"
+    shutil.copytree(tree["root"], root)
+    path = root / "evaluation" / "SM1" / "meta" / "0001.pkl"
+    meta = read_ho3d_meta(path)
+    meta["handBoundingBox"] = [1.0, 2.0, float("nan"), 4.0]
+    write_ho3d_meta(path, meta)
+    with pytest.raises(DataError) as err:
+        HO3DDataset(root, split="evaluation")
+    assert str(path) in str(err.value) and "'handBoundingBox'" in str(err.value)
+
+
+def test_meta_changed_after_construction_is_named(tree, tmp_path):
+    root = tmp_path / "HO3D_v3"
+    shutil.copytree(tree["root"], root)
+    ds = HO3DDataset(root, mano_dir=tree["mano_dir"], sequences=["MC1"])
+    path = _rewrite(root, "MC1", "0000", handPose=np.full(48, np.nan))
+    with pytest.raises(DataError) as err:
+        ds[0]
+    assert str(path) in str(err.value) and "'handPose'" in str(err.value)
+    point = np.array([0.0, 0.0, -0.5])
+    path = _rewrite(root, "MC1", "0001", handJoints3D=np.tile(point, (21, 1)), objCorners3D=np.tile(point, (8, 1)))
+    with pytest.raises(DataError, match="one pixel") as err:
+        ds[1]
+    assert str(path) in str(err.value)
+    write_ho3d_meta(path, None)
+    with pytest.raises(DataError, match="no longer an annotated frame"):
+        ds[1]
+
+
+def test_truncated_colour_image_is_named(tree, tmp_path):
+    root = tmp_path / "HO3D_v3"
+    shutil.copytree(tree["root"], root)
+    ds = HO3DDataset(root, mano_dir=tree["mano_dir"], sequences=["MC1"])
+    jpg = root / "train" / "MC1" / "rgb" / "0001.jpg"
+    data = jpg.read_bytes()
+    jpg.write_bytes(data[: len(data) // 2])
+    with pytest.raises(DataError) as err:
+        ds[1]
+    assert str(jpg) in str(err.value)
+    assert ds[0]["image"].shape == (3, 128, 128)

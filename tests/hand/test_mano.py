@@ -16,6 +16,7 @@ from conftest import DEVICES  # noqa: E402
 
 from hogan.hand.mano import MANOLayer, find_mano_file, load_mano, read_mano_pkl  # noqa: E402
 from hogan.hand.output import HandOutput  # noqa: E402
+from hogan.utils.errors import DataError, UnsafeFileError  # noqa: E402
 
 TOL = {torch.float32: 1e-6, torch.float64: 1e-12}
 
@@ -174,10 +175,29 @@ def test_malicious_pickle_is_refused(tmp_path, module, name):
     marker = tmp_path / "pwned"
     path = tmp_path / "MANO_RIGHT.pkl"
     path.write_bytes(_raw_reduce_pickle(module, name, f"touch {marker}"))
-    with pytest.raises(pickle.UnpicklingError) as err:
+    with pytest.raises(UnsafeFileError) as err:
         read_mano_pkl(path)
+    assert isinstance(err.value, pickle.UnpicklingError)  # still what callers catch
     assert f"{module}.{name}" in str(err.value) and str(path) in str(err.value)
+    assert "MANO" in str(err.value)
     assert not marker.exists()
+
+
+@pytest.mark.parametrize("module, name", [("__builtin__", "set"), ("builtins", "frozenset")])
+def test_the_shared_allow_list_applies(tmp_path, module, name):
+    """The reader builds on hogan.utils.safe_pickle: its inert builtins load (no refusal), but a
+    file holding one instead of a dict is still not a MANO model."""
+    path = tmp_path / "MANO_RIGHT.pkl"
+    path.write_bytes(_raw_reduce_pickle(module, name, "ab"))
+    with pytest.raises(ValueError, match="a MANO pickle holds a dict"):
+        read_mano_pkl(path)
+
+
+def test_persistent_ids_are_refused(tmp_path):
+    path = tmp_path / "MANO_RIGHT.pkl"
+    path.write_bytes(b"\x80\x02X\x01\x00\x00\x00aQ.")  # BINPERSID on the string "a"
+    with pytest.raises(UnsafeFileError, match="persistent ids"):
+        read_mano_pkl(path)
 
 
 def test_unknown_chumpy_class_is_a_clear_error(tmp_path):
@@ -195,7 +215,7 @@ def test_unknown_chumpy_class_is_a_clear_error(tmp_path):
 def test_not_a_pickle(tmp_path):
     path = tmp_path / "MANO_RIGHT.pkl"
     path.write_bytes(b"not a pickle at all")
-    with pytest.raises(ValueError, match="not a readable MANO pickle"):
+    with pytest.raises(DataError, match="not a readable MANO pickle"):
         read_mano_pkl(path)
 
 

@@ -17,10 +17,27 @@ Unlike HO-3D, the annotations are in the **OpenCV** camera frame (``info.json`` 
 :func:`ensure_synthetic` generates the dataset on first use into a folder named after the hash
 of the settings (:meth:`SyntheticConfig.digest`), so a changed setting regenerates rather than
 silently reusing old data. PNGs are written by :func:`hogan.utils.image.write_png`.
+
+**Safe cache.** A dataset is generated into a temporary folder next to its final place and renamed
+into place only when complete, so a folder named ``synthetic_<digest>`` is always a whole dataset.
+Two processes asking for the same dataset at once (e.g. the ranks of a multi-GPU run) take turns
+on a lock file ``<cache_root>/.synthetic_<digest>.lock`` (``fcntl.flock``): one generates, the
+other waits and then uses the finished folder. Where locking is unavailable, a process that finds
+the folder completed by another one when it goes to rename its own copy discards its copy and
+uses the existing one. Created folders and files follow the user's umask (``0o777 & ~umask`` /
+``0o666 & ~umask``), not the private ``0o700`` of :func:`tempfile.mkdtemp`.
+
+**Reading is checked.** The per-frame meta pickles go through the allow-listed unpickler
+(:func:`hogan.utils.safe_pickle.load_pickle`: a pickle naming any global other than numpy arrays
+and a few inert builtins is refused with :class:`~hogan.utils.errors.UnsafeFileError`) and
+:func:`hogan.data.ho3d.parse_meta` (every key present, the right shape, finite); images are read
+with :func:`hogan.data.sample.read_image_file`, so a truncated or corrupt PNG is a
+:class:`~hogan.utils.errors.DataError` naming the file.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import logging
@@ -28,25 +45,31 @@ import os
 import pickle
 import shutil
 import tempfile
-from typing import Any, Dict, Mapping, Optional, Sequence
+from typing import Any, Dict, Iterator, Mapping, Optional, Sequence
 
-import cv2
 import numpy as np
 import torch
 from tqdm import tqdm
 
+from hogan.data.ho3d import parse_meta
 from hogan.data.registry import register_dataset
-from hogan.data.sample import FrameDataset, image_to_tensor, mask_to_tensor
+from hogan.data.sample import FrameDataset, image_to_tensor, mask_to_tensor, read_image_file
 from hogan.data.synthetic.appearance import sample_identity
 from hogan.data.synthetic.config import GENERATOR_VERSION, SyntheticConfig, default_cache_root
 from hogan.data.synthetic.grasp import axis_angle, rodrigues, sequence_poses
 from hogan.data.synthetic.render import SyntheticContext, atlas_image, render_frames, segmentation_image
+from hogan.utils.errors import DataError, MissingFileError
 from hogan.utils.image import write_png
-from hogan.utils.io import atomic_write_bytes
+from hogan.utils.io import atomic_write_bytes, default_dir_mode
+from hogan.utils.safe_pickle import load_pickle
 
 __all__ = ["generate_synthetic", "ensure_synthetic", "SyntheticDataset", "main"]
 
 log = logging.getLogger("hogan.data")
+
+#: The keys of every frame's ``meta/<FID>.pkl`` (all are checked when a sample is read).
+META_KEYS = ("handPose", "handBeta", "handTrans", "objRot", "objTrans", "objName", "camMat", "handJoints3D",
+             "objCorners3D")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -87,17 +110,65 @@ def _generate_sequence(ctx: SyntheticContext, cfg: SyntheticConfig, rng: np.rand
 def generate_synthetic(cfg: SyntheticConfig, out_dir: str, progress: bool = True) -> str:
     """Generate the dataset of ``cfg`` into ``out_dir`` (written to a temporary folder, then moved).
 
-    Returns ``out_dir``. An existing ``out_dir`` is an error (nothing is overwritten).
+    Returns ``out_dir``. An existing ``out_dir`` is an error (nothing is overwritten), also when
+    it appears while this call generates (``FileExistsError``; the temporary folder is removed).
+    Folders and files get the modes the user's umask gives.
     """
+    return _generate(cfg, out_dir, progress, reuse=False)
+
+
+def _read_info(root: str) -> Optional[Dict[str, Any]]:
+    """``<root>/info.json`` as a dict, or None when the file does not exist.
+
+    Raises:
+        DataError: the file is not JSON or not an object (truncated or edited), naming it.
+    """
+    path = os.path.join(root, "info.json")
+    if not os.path.isfile(path):
+        return None
+    try:
+        with open(path, "rb") as fh:
+            info = json.loads(fh.read().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DataError(f"{path}: not a readable synthetic dataset description ({exc}); remove {root} "
+                        f"to regenerate it") from None
+    if not isinstance(info, dict):
+        raise DataError(f"{path}: expected a JSON object, got {type(info).__name__}; remove {root} to regenerate it")
+    return info
+
+
+def _is_complete(root: str, cfg: SyntheticConfig) -> bool:
+    """Whether ``root`` holds the finished dataset of ``cfg`` (its ``info.json`` has ``cfg``'s digest).
+
+    Raises:
+        DataError: ``root`` holds a dataset with another digest, or an unreadable ``info.json``.
+    """
+    info = _read_info(root)
+    if info is None:
+        return False
+    if info.get("digest") != cfg.digest():
+        raise DataError(f"{root} holds a dataset with digest {info.get('digest')}, expected {cfg.digest()}; remove it")
+    return True
+
+
+def _generate(cfg: SyntheticConfig, out_dir: str, progress: bool, reuse: bool) -> str:
+    """:func:`generate_synthetic`; with ``reuse``, a complete dataset of ``cfg`` found at ``out_dir``
+    (before starting or when renaming the finished temporary copy) is used instead and the
+    temporary copy is discarded."""
     from hogan.data.pairs import make_test_pairs, save_pairs
 
     out_dir = os.path.abspath(out_dir)
     if os.path.exists(out_dir):
+        if reuse:
+            if _is_complete(out_dir, cfg):
+                return out_dir
+            raise FileExistsError(f"{out_dir} exists but is not a finished synthetic dataset (no info.json); remove it")
         raise FileExistsError(f"{out_dir} already exists; remove it or choose another --out")
     parent = os.path.dirname(out_dir)
     os.makedirs(parent, exist_ok=True)
     tmp = tempfile.mkdtemp(prefix=".tmp_synthetic_", dir=parent)
     try:
+        os.chmod(tmp, default_dir_mode())  # mkdtemp makes it private (0o700); the dataset is not
         torch.manual_seed(cfg.seed)
         ctx = SyntheticContext(cfg)
         seqs = {"train": [f"T{i:04d}" for i in range(cfg.num_train_sequences)],
@@ -121,29 +192,72 @@ def generate_synthetic(cfg: SyntheticConfig, out_dir: str, progress: bool = True
         pairs = make_test_pairs(test, min(cfg.num_test_pairs, capacity), seed=cfg.seed)
         save_pairs(os.path.join(tmp, "test_pairs.json"), pairs, meta={"dataset": "synthetic", "digest": cfg.digest()},
                    base=test)
-        os.replace(tmp, out_dir)
+        try:
+            os.rename(tmp, out_dir)  # atomic; fails if another process put a dataset there meanwhile
+        except OSError:
+            if not os.path.isdir(out_dir):  # not "the destination exists" (ENOTEMPTY / EEXIST)
+                raise
+            if reuse and _is_complete(out_dir, cfg):
+                log.info("%s was completed by another process meanwhile; using it", out_dir)
+                shutil.rmtree(tmp, ignore_errors=True)
+                return out_dir
+            raise FileExistsError(f"{out_dir} appeared while the dataset was being generated; remove it or "
+                                  f"choose another --out") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return out_dir
 
 
+@contextlib.contextmanager
+def _cache_lock(path: str) -> Iterator[None]:
+    """Hold an exclusive ``fcntl.flock`` on ``path`` (created with the umask's file mode, kept).
+
+    Where ``fcntl`` or file locking is unavailable (some network file systems), nothing is
+    locked: :func:`_generate` then still keeps the cache consistent (the rename check).
+    """
+    try:
+        import fcntl
+    except ImportError:  # not POSIX
+        yield
+        return
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            log.info("waiting for another process generating the synthetic dataset (lock %s)", path)
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        except OSError as exc:
+            log.warning("cannot lock %s (%s); generating without a lock", path, exc)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
 def ensure_synthetic(cfg: SyntheticConfig, cache_root: Optional[str] = None, progress: bool = True) -> str:
     """The folder of ``cfg``'s dataset under ``cache_root``, generating it on first use.
 
     The folder is ``<cache_root>/synthetic_<digest>``; the digest covers every setting and the
-    generator version, so changed settings get a new folder.
+    generator version, so changed settings get a new folder. Safe under concurrency: processes
+    asking for the same dataset take turns on ``<cache_root>/.synthetic_<digest>.lock``, and one
+    that finds the dataset finished (before, while waiting, or when renaming its own copy) uses
+    it. A complete folder is never modified.
+
+    Raises:
+        DataError: the folder holds a dataset of another digest or an unreadable ``info.json``.
+        FileExistsError: the folder exists but is not a finished dataset (no ``info.json``).
     """
-    root = os.path.join(cache_root or default_cache_root(), f"synthetic_{cfg.digest()}")
-    info = os.path.join(root, "info.json")
-    if os.path.isfile(info):
-        with open(info) as fh:
-            got = json.load(fh)
-        if got.get("digest") != cfg.digest():
-            raise RuntimeError(f"{root} holds a dataset with digest {got.get('digest')}, expected {cfg.digest()}; remove it")
+    cache = cache_root or default_cache_root()
+    root = os.path.join(cache, f"synthetic_{cfg.digest()}")
+    if _is_complete(root, cfg):
         return root
-    log.info("generating the synthetic dataset (seed %d) into %s", cfg.seed, root)
-    return generate_synthetic(cfg, root, progress=progress)
+    os.makedirs(cache, exist_ok=True)
+    with _cache_lock(os.path.join(cache, f".synthetic_{cfg.digest()}.lock")):
+        if _is_complete(root, cfg):  # another process generated it while this one waited
+            return root
+        log.info("generating the synthetic dataset (seed %d) into %s", cfg.seed, root)
+        return _generate(cfg, root, progress, reuse=True)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -163,6 +277,14 @@ class SyntheticDataset(FrameDataset):
 
     Samples carry ``mask_hand`` / ``mask_obj`` (rendered visibility masks) and
     ``source = "synthetic"``; the hand parameters are those of the procedural hand.
+
+    Raises:
+        MissingFileError: no ``info.json`` in ``root`` (or no cached dataset and ``generate`` is
+            False); a sample's image, segmentation or meta file is missing (named).
+        DataError: an unreadable ``info.json``; a sample's PNG that does not decode completely, or
+            a meta pickle that is truncated or fails :func:`hogan.data.ho3d.parse_meta` (file and
+            key named).
+        UnsafeFileError: a meta pickle naming a global outside the allow-list (nothing is run).
     """
 
     name = "synthetic"
@@ -206,22 +328,26 @@ class SyntheticDataset(FrameDataset):
             cache = cache_root or default_cache_root()
             expected = os.path.join(cache, f"synthetic_{cfg.digest()}")
             if not generate and not os.path.isfile(os.path.join(expected, "info.json")):
-                raise FileNotFoundError(f"no synthetic dataset at {expected}; run "
+                raise MissingFileError(f"no synthetic dataset at {expected}; run "
                                         f"`python -m hogan.data.synthetic --out {expected} --seed {cfg.seed}`")
             root = ensure_synthetic(cfg, cache, progress=progress)
         elif config:
             raise TypeError(f"config keys {sorted(config)} are only used when root is None")
         info_path = os.path.join(root, "info.json")
-        if not os.path.isfile(info_path):
-            raise FileNotFoundError(f"{info_path} not found: {root} is not a generated synthetic dataset")
-        with open(info_path) as fh:
-            self.info = json.load(fh)
+        info = _read_info(root)
+        if info is None:
+            raise MissingFileError(f"{info_path} not found: {root} is not a generated synthetic dataset")
+        self.info = info
         self.root = root
         self.split = split
-        self.image_size = int(self.info["config"]["image_size"])
-        for seq in self.info["splits"][split]:
-            for i in range(int(self.info["sequences"][seq]["frames"])):
-                self._frames.append((seq, f"{i:04d}"))
+        try:
+            self.image_size = int(self.info["config"]["image_size"])
+            for seq in self.info["splits"][split]:
+                for i in range(int(self.info["sequences"][seq]["frames"])):
+                    self._frames.append((seq, f"{i:04d}"))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise DataError(f"{info_path}: not a synthetic dataset description (bad or missing entry: "
+                            f"{type(exc).__name__}: {exc}); remove {root} to regenerate it") from None
         self._finalise_index()
 
     @property
@@ -230,16 +356,15 @@ class SyntheticDataset(FrameDataset):
         return os.path.join(self.root, "test_pairs.json")
 
     def __getitem__(self, index: int) -> Dict[str, Any]:
+        """The sample at ``index`` (the files are checked as the class docstring says)."""
         seq, fid = self._frames[self._check_index(index)]
         folder = os.path.join(self.root, self.split, seq)
-        bgr = cv2.imread(os.path.join(folder, "rgb", fid + ".png"), cv2.IMREAD_COLOR)
-        seg = cv2.imread(os.path.join(folder, "seg", fid + ".png"), cv2.IMREAD_COLOR)
-        if bgr is None or seg is None:
-            raise FileNotFoundError(f"missing image or segmentation for {seq}/{fid} in {folder}")
-        with open(os.path.join(folder, "meta", fid + ".pkl"), "rb") as fh:
-            meta = pickle.load(fh)
+        rgb = read_image_file(os.path.join(folder, "rgb", fid + ".png"), "synthetic colour image")
+        seg = read_image_file(os.path.join(folder, "seg", fid + ".png"), "synthetic segmentation image")
+        meta_path = os.path.join(folder, "meta", fid + ".pkl")
+        meta = parse_meta(load_pickle(meta_path, what="a synthetic frame meta file"), META_KEYS, meta_path)
         return {
-            "image": image_to_tensor(bgr),
+            "image": image_to_tensor(rgb[:, :, ::-1]),
             "K": torch.as_tensor(meta["camMat"], dtype=torch.float32),
             "hand_pose": torch.as_tensor(meta["handPose"], dtype=torch.float32),
             "hand_betas": torch.as_tensor(meta["handBeta"], dtype=torch.float32),
@@ -248,7 +373,7 @@ class SyntheticDataset(FrameDataset):
             "obj_trans": torch.as_tensor(meta["objTrans"], dtype=torch.float32),
             "obj_name": str(meta["objName"]),
             "seq": seq, "frame": fid, "hand_side": "right",
-            "mask_hand": mask_to_tensor(seg[:, :, 2]), "mask_obj": mask_to_tensor(seg[:, :, 1]),
+            "mask_hand": mask_to_tensor(seg[:, :, 0]), "mask_obj": mask_to_tensor(seg[:, :, 1]),
             "hand_joints": torch.as_tensor(meta["handJoints3D"], dtype=torch.float32),
             "source": "synthetic",
         }
