@@ -1,10 +1,22 @@
 """Evaluate HOGAN (or a no-learning baseline) on test pairs: images and ``metrics.json``.
 
 python test.py [--checkpoint assets/hogan_synthetic.pt] --out DIR [--config CFG] [--data synthetic|ho3d|dexycb]
-               [--seed S] [--num-pairs N] [--method hogan|coarse|classical|copy_source] [--device cpu]
+               [--split SPLIT] [--seed S] [--num-pairs N] [--method hogan|coarse|classical|copy_source]
+               [--device cpu] [key=value ...]
 
+* Arguments are checked before any work, and a mistake prints one ``error: ...`` line (exit status 2;
+  ``--debug`` or ``HOGAN_DEBUG=1`` for the traceback): ``--num-pairs`` and ``--batch-size`` must be
+  positive, ``--out`` a writable folder (or one that can be created), the checkpoint must exist and,
+  for ``--method hogan``, fit the evaluation config (with ``--config``: the same generator and
+  ``data.image_size``, or the differences are named).
+* The config is the checkpoint's (or ``--config``'s); ``--data`` switches the dataset (with its
+  default arguments), then the ``key=value`` overrides are applied (so ``--data ho3d
+  data.args.root=/data/ho3d`` works); options and overrides may come in any order.
+* Without ``--split`` the dataset's evaluation split is used and printed: ``test`` (synthetic,
+  DexYCB), ``train`` for HO-3D (no test split; its ``evaluation`` split has no hand poses).
 * The default seed evaluates the dataset's fixed test-pair list; ``--seed S`` (synthetic) evaluates
-  the test split generated with seed S (new, unseen sequences) with pairs drawn with that seed.
+  the test split generated with seed S (new, unseen sequences) with pairs drawn with that seed
+  (with ``data.args.root`` the folder's set is evaluated and ``--seed`` only draws the pairs).
 * Images are compared in [0, 1] at the dataset resolution; ``*_fg`` metrics inside the target
   hand-object mask; LPIPS (AlexNet) and FID (pytorch-fid Inception) only with their real weights,
   otherwise null with the reason in ``unavailable``.
@@ -27,32 +39,32 @@ import sys
 
 def main(argv=None) -> int:
     from hogan.apps.evaluation import run_test
+    from hogan.config import ArgumentParser
     from hogan.inference import DEFAULT_CHECKPOINT, METHODS
 
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = ArgumentParser(prog="test.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT, help="export.pt or checkpoint (default: %(default)s)")
     p.add_argument("--out", required=True, help="output folder (images/ and metrics.json)")
     p.add_argument("--config", default=None, help="experiment YAML replacing the checkpoint's config")
     p.add_argument("--data", default=None, choices=["synthetic", "ho3d", "dexycb"], help="dataset (default: the config's)")
-    p.add_argument("--split", default="test", help="dataset split (default: %(default)s)")
+    p.add_argument("--split", default=None,
+                   help="dataset split (default: test; train for HO-3D, which has no test split; printed)")
     p.add_argument("--seed", type=int, default=None, help="data seed (default: the config's, with its fixed pair list)")
-    p.add_argument("--num-pairs", type=int, default=None, help="evaluate the first N pairs")
+    p.add_argument("--num-pairs", type=int, default=None, help="evaluate the first N pairs (N >= 1)")
     p.add_argument("--method", default="hogan", choices=list(METHODS))
     p.add_argument("--device", default="cpu")
-    p.add_argument("--batch-size", type=int, default=8)
+    p.add_argument("--batch-size", type=int, default=8, help="pairs per batch (>= 1; default: %(default)s)")
     p.add_argument("--no-images", action="store_true", help="write metrics only")
-    p.add_argument("overrides", nargs="*", help="config overrides, e.g. data.args.root=/data/ho3d")
+    p.add_argument("--debug", action="store_true", help="show the traceback of an error (also HOGAN_DEBUG=1)")
+    p.add_overrides("config overrides, e.g. data.args.root=/data/ho3d (any position)")
     args = p.parse_args(argv)
-    try:
-        run_test(args.checkpoint, args.out, config=args.config, data=args.data, split=args.split, seed=args.seed,
-                 num_pairs=args.num_pairs, method=args.method, device=args.device, batch_size=args.batch_size,
-                 write_images=not args.no_images, overrides=args.overrides)
-    except ValueError as exc:
-        if str(exc) != "no test pairs":
-            raise
-        raise SystemExit(str(exc)) from None
+    run_test(args.checkpoint, args.out, config=args.config, data=args.data, split=args.split, seed=args.seed,
+             num_pairs=args.num_pairs, method=args.method, device=args.device, batch_size=args.batch_size,
+             write_images=not args.no_images, overrides=args.overrides)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from hogan.utils.cli import run_cli
+
+    sys.exit(run_cli(main))

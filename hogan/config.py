@@ -9,7 +9,17 @@ Sections: ``data`` (:class:`DataConfig`), ``model`` (:class:`ModelConfig`: the t
 field of the preset, the dataset's keyword arguments (``data.args``) are completed with the
 dataset's defaults, so :meth:`ExperimentConfig.to_dict` (written as a run's ``config.yaml`` and
 into every checkpoint) holds every resolved field, once, and reloading it builds the same thing.
-Unknown keys (in the file or in an override) are errors that list the valid keys.
+Unknown keys (in the file or in an override) are errors that list the valid keys, and every value
+is checked against its field's type (:func:`hogan.utils.config.config_from_dict`: ``optim.lr=1e-4``
+is the float 0.0001, ``train.max_steps=2.5`` an error naming the key, the value and the type). Every
+mistake in a config (a file that is not YAML or not a mapping, an unknown key, a wrong type, a
+value a section's checks refuse) is a :class:`~hogan.utils.errors.ConfigError`, a ``ValueError``
+(those that were ``TypeError`` / ``KeyError`` before are also that).
+
+Command lines mix options and overrides in any order: :class:`~hogan.utils.config.ArgumentParser`
+(one line per usage mistake through :func:`hogan.utils.cli.run_cli`; every ``key=value`` token is an
+override, any other leftover token an error), re-exported here with :func:`is_override` and
+:func:`split_overrides`.
 
 Layer: this module composes the data, models and losses configs and sits beside
 :mod:`hogan.pipeline`; inference and training import it, it imports neither.
@@ -18,6 +28,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import os
 from dataclasses import dataclass, field
 from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
 
@@ -25,10 +36,13 @@ import yaml
 
 from hogan.losses.objective import LossConfig
 from hogan.models.config import DiscriminatorConfig, GeneratorConfig
-from hogan.utils.config import config_from_dict
+from hogan.utils.config import (  # noqa: F401  (the command-line helpers are re-exported)
+    ArgumentParser, ConfigTypeError, as_config_error, config_from_dict, config_section, is_override, split_overrides,
+)
+from hogan.utils.errors import ConfigError, MissingFileError
 
 __all__ = ["DataConfig", "ModelConfig", "OptimConfig", "TrainConfig", "ExperimentConfig", "load_config",
-           "apply_overrides"]
+           "read_config_file", "apply_overrides", "is_override", "split_overrides", "ArgumentParser"]
 
 
 @dataclass(frozen=True)
@@ -112,11 +126,11 @@ class ModelConfig:
     def from_dict(cls, values: Mapping[str, Any]) -> "ModelConfig":
         """From ``{"generator": {...}, "discriminator": {...}}`` (either may be missing: the ``cpu`` preset)."""
         if not isinstance(values, Mapping):
-            raise TypeError(f"model must be a mapping, got {type(values).__name__}")
-        unknown = sorted(set(values) - {"generator", "discriminator"})
+            raise ConfigTypeError(f"model must be a mapping, got {type(values).__name__}")
+        unknown = sorted(set(values) - {"generator", "discriminator"}, key=str)
         if unknown:
-            raise ValueError(f"unknown config keys {[f'model.{k}' for k in unknown]}; valid keys of model: "
-                             f"['generator', 'discriminator']")
+            raise ConfigError(f"unknown config keys {[f'model.{k}' for k in unknown]}; valid keys of model: "
+                              f"['generator', 'discriminator']")
         out = {}
         for name, kind in (("generator", GeneratorConfig), ("discriminator", DiscriminatorConfig)):
             value = values.get(name)
@@ -125,9 +139,14 @@ class ModelConfig:
             if isinstance(value, kind):
                 out[name] = value
             elif isinstance(value, Mapping):
-                out[name] = kind.from_dict(value)
+                try:
+                    with config_section(f"model.{name}", kind):
+                        out[name] = kind.from_dict(value)
+                except (ValueError, TypeError, KeyError) as exc:
+                    raise as_config_error(exc) from exc
             else:
-                raise TypeError(f"model.{name} must be a mapping of {kind.__name__} fields, got {type(value).__name__}")
+                raise ConfigTypeError(f"model.{name} must be a mapping of {kind.__name__} fields, "
+                                      f"got {type(value).__name__}")
         return cls(**out)
 
 
@@ -214,19 +233,38 @@ class ExperimentConfig:
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> "ExperimentConfig":
         """From nested mappings (a YAML file's content, a checkpoint's ``config``); missing sections
-        and keys take their defaults, presets are expanded, unknown keys are errors."""
-        values = dict(values or {})
+        and keys take their defaults, presets are expanded, unknown keys are errors.
+
+        Raises:
+            ConfigError: an unknown section or key (the valid ones are listed), a value of the wrong
+                type (key, value and expected type named), or a value a section's checks refuse (their
+                message). A section that is not a mapping, and errors that were ``TypeError`` /
+                ``KeyError`` (an unknown dataset argument / name), are also ``TypeError`` / ``KeyError``.
+        """
+        if values is None:
+            values = {}
+        if not isinstance(values, Mapping):
+            raise ConfigTypeError(f"an experiment config must be a mapping of sections, got {type(values).__name__}")
+        values = dict(values)
         valid = [f.name for f in dataclasses.fields(cls)]
-        unknown = sorted(set(values) - set(valid))
+        unknown = sorted(set(values) - set(valid), key=str)
         if unknown:
-            raise ValueError(f"unknown config sections {unknown}; valid sections: {valid}")
-        return cls(
-            data=config_from_dict(DataConfig, values.get("data") or {}, "data"),
-            model=ModelConfig.from_dict(values.get("model") or {}),
-            loss=LossConfig.from_dict(values.get("loss") or {}),
-            optim=config_from_dict(OptimConfig, values.get("optim") or {}, "optim"),
-            train=config_from_dict(TrainConfig, values.get("train") or {}, "train"),
-        )
+            raise ConfigError(f"unknown config sections {unknown}; valid sections: {valid}")
+        builders = {
+            "data": lambda v: config_from_dict(DataConfig, v, "data"),
+            "model": ModelConfig.from_dict,
+            "loss": _loss_from_dict,
+            "optim": lambda v: config_from_dict(OptimConfig, v, "optim"),
+            "train": lambda v: config_from_dict(TrainConfig, v, "train"),
+        }
+        sections = {}
+        for name, build in builders.items():
+            value = values.get(name)
+            try:
+                sections[name] = build({} if value is None else value)
+            except (ValueError, TypeError, KeyError) as exc:
+                raise as_config_error(exc) from exc
+        return cls(**sections)
 
     def to_dict(self) -> Dict[str, Any]:
         """Every resolved field as plain YAML / JSON types (tuples become lists)."""
@@ -244,39 +282,96 @@ class ExperimentConfig:
         return yaml.safe_dump(self.to_dict(), sort_keys=False)
 
 
+def _loss_from_dict(values: Any) -> LossConfig:
+    with config_section("loss", LossConfig):
+        return LossConfig.from_dict(values)
+
+
 def apply_overrides(values: Dict[str, Any], overrides: Sequence[str]) -> Dict[str, Any]:
     """Apply ``a.b.c=value`` overrides (values parsed as YAML) to a nested dict (copied).
 
     Any key is accepted here; the final :meth:`ExperimentConfig.from_dict` rejects invalid ones with
-    the valid list.
+    the valid list and checks each value's type (so ``optim.lr=1e-4``, which YAML reads as the text
+    ``"1e-4"``, becomes the float there).
+
+    Raises:
+        ConfigError: an override without ``=``, with an empty key, whose value is not YAML, or
+            whose path runs through a value that is not a section.
     """
     out = copy.deepcopy(values)
     for item in overrides:
-        if "=" not in item:
-            raise ValueError(f"override {item!r} must look like key.subkey=value")
+        if not isinstance(item, str) or "=" not in item:
+            raise ConfigError(f"override {item!r} must look like key.subkey=value")
         key, text = item.split("=", 1)
         parts = [p for p in key.strip().split(".") if p]
         if not parts:
-            raise ValueError(f"override {item!r} has an empty key")
+            raise ConfigError(f"override {item!r} has an empty key")
         node = out
         for p in parts[:-1]:
             nxt = node.get(p)
             if nxt is None:
                 nxt = node[p] = {}
             if not isinstance(nxt, dict):
-                raise ValueError(f"override {item!r}: {p!r} is not a section")
+                raise ConfigError(f"override {item!r}: {p!r} is not a section")
             node = nxt
-        node[parts[-1]] = yaml.safe_load(text)
+        try:
+            node[parts[-1]] = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+            raise ConfigError(f"override {item!r}: the value is not valid YAML ({problem}); quote it if it is text") \
+                from None
     return out
 
 
+_YAML_KINDS = {list: "a list", str: "a string", int: "a number", float: "a number", bool: "a boolean"}
+
+
+def read_config_file(path: str) -> Dict[str, Any]:
+    """The raw content of a YAML experiment file: a mapping of sections (``{}`` for an empty file).
+
+    Raises:
+        MissingFileError: ``path`` does not exist (a ``FileNotFoundError``).
+        ConfigError: ``path`` is a folder or unreadable, is not valid YAML (the message names the
+            file, line and column), or its top level is not a mapping of sections.
+    """
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise MissingFileError(f"config file {path} not found (shipped configs are in configs/)")
+    if os.path.isdir(path):
+        raise ConfigError(f"config file {path} is a folder, not a YAML file")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            text = fh.read()
+    except UnicodeDecodeError:
+        raise ConfigError(f"config file {path} is not a text (YAML) file") from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read config file {path}: {exc.strerror or exc}") from None
+    try:
+        values = yaml.safe_load(text)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        where = f", line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        what = " ".join(str(x) for x in (exc.context, exc.problem) if x)
+        raise ConfigError(f"config file {path}{where}: invalid YAML: {what}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"config file {path}: invalid YAML: {' '.join(str(exc).split())}") from None
+    if values is None:
+        return {}
+    if not isinstance(values, dict):
+        kind = _YAML_KINDS.get(type(values), type(values).__name__)
+        sections = [f.name for f in dataclasses.fields(ExperimentConfig)]
+        raise ConfigError(f"config file {path} must hold a mapping of config sections {sections} at its top "
+                          f"level, got {kind}")
+    return values
+
+
 def load_config(path: Optional[str], overrides: Sequence[str] = ()) -> ExperimentConfig:
-    """Read a YAML experiment file (or the defaults when ``path`` is None) and apply overrides."""
-    values: Dict[str, Any] = {}
-    if path is not None:
-        try:
-            with open(path) as fh:
-                values = yaml.safe_load(fh) or {}
-        except FileNotFoundError:
-            raise FileNotFoundError(f"config file {path} not found (shipped configs are in configs/)") from None
+    """Read a YAML experiment file (or the defaults when ``path`` is None) and apply overrides.
+
+    Raises:
+        MissingFileError: the file does not exist.
+        ConfigError: the file is not a YAML mapping (see :func:`read_config_file`), an override is
+            malformed, or the resulting config is not valid (unknown key, wrong type, refused value).
+    """
+    values: Dict[str, Any] = {} if path is None else read_config_file(path)
     return ExperimentConfig.from_dict(apply_overrides(values, overrides))

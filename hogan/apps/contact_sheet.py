@@ -3,6 +3,9 @@
     python -m hogan.apps.contact_sheet [--out assets/contact_sheet.png] [--rows 6] [--seed 0]
                                        [--data synthetic] [--split train] [data.args overrides...]
 
+Options and ``key=value`` config overrides may come in any order; a mistake prints one
+``error: ...`` line and exits with status 2 (``--debug`` or ``HOGAN_DEBUG=1``: the traceback).
+
 Each row is one source/target pair of a sequence; the masks and the coarse target come from the
 unified surface space built from the annotations (:mod:`hogan.render.surface`), so the sheet also
 shows that the geometry lines up with the images.
@@ -35,18 +38,21 @@ def make_sheet(data, split: str = "train", rows: int = 6, seed: int = 0) -> byte
 
 
 def main(argv=None) -> int:
-    from hogan.config import load_config
+    from hogan.config import ArgumentParser, load_config
     from hogan.utils.io import atomic_write_bytes
 
-    p = argparse.ArgumentParser(prog="python -m hogan.apps.contact_sheet", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = ArgumentParser(prog="python -m hogan.apps.contact_sheet", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="assets/contact_sheet.png")
     p.add_argument("--config", default="configs/synthetic.yaml", help="experiment config naming the dataset")
     p.add_argument("--split", default="train")
-    p.add_argument("--rows", type=int, default=6)
+    p.add_argument("--rows", type=int, default=6, help="pairs shown (>= 1; default: %(default)s)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("overrides", nargs="*", help="config overrides, e.g. data.args.seed=3")
+    p.add_argument("--debug", action="store_true", help="show the traceback of an error (also HOGAN_DEBUG=1)")
+    p.add_overrides("config overrides, e.g. data.args.seed=3 (any position)")
     args = p.parse_args(argv)
+    if args.rows < 1:
+        p.error(f"argument --rows: must be >= 1, got {args.rows}")
     cfg = load_config(args.config, args.overrides)
     atomic_write_bytes(args.out, make_sheet(cfg.data, args.split, args.rows, args.seed))
     print(f"[hogan] wrote the contact sheet {args.out} (columns: source | target | hand mask | object mask | coarse target)")
@@ -54,4 +60,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from hogan.utils.cli import run_cli
+
+    sys.exit(run_cli(main))

@@ -9,7 +9,9 @@ with the edited texture. ``--pos`` is the centre of the edit in texture coordina
 (OBJ convention, v up; default: the centre of the texture region most visible in the targets),
 ``--scale`` its width as a fraction of the texture width. Writes ``edited_texture.png`` and
 ``comparison.png`` (rows: targets; columns: source | before | after | ground truth with the edited
-texture rendered by the rasterizer).
+texture rendered by the rasterizer). The arguments are checked before the model is loaded; a
+mistake prints one ``error: ...`` line and exits with status 2 (``--debug`` or ``HOGAN_DEBUG=1``:
+the traceback).
 """
 from __future__ import annotations
 
@@ -158,10 +160,11 @@ def run(checkpoint: str, out: str, text: Optional[str] = "HOGAN 2022", logo_path
 
 
 def main(argv=None) -> int:
+    from hogan.config import ArgumentParser
     from hogan.inference import DEFAULT_CHECKPOINT
 
-    p = argparse.ArgumentParser(prog="python -m hogan.apps.edit_texture", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = ArgumentParser(prog="python -m hogan.apps.edit_texture", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     g = p.add_mutually_exclusive_group()
     g.add_argument("--text", default=None, help='text to write (default "HOGAN 2022")')
     g.add_argument("--image", default=None, help="a logo image (PNG, alpha respected) to paste")
@@ -176,7 +179,21 @@ def main(argv=None) -> int:
     p.add_argument("--device", default="cpu")
     p.add_argument("--method", default="hogan", choices=["hogan", "coarse", "classical"],
                    help="generator or a no-learning baseline")
+    p.add_argument("--debug", action="store_true", help="show the traceback of an error (also HOGAN_DEBUG=1)")
     args = p.parse_args(argv)
+    if args.pos is not None and not all(0 <= x <= 1 for x in args.pos):
+        p.error(f"argument --pos: u and v must be in [0, 1], got {args.pos}")
+    if not 0 < args.scale <= 1:
+        p.error(f"argument --scale: must be in (0, 1], got {args.scale}")
+    if args.color is not None and not all(0 <= x <= 1 for x in args.color):
+        p.error(f"argument --color: R, G and B must be in [0, 1], got {args.color}")
+    if args.targets < 1:
+        p.error(f"argument --targets: must be >= 1, got {args.targets}")
+    if args.image is not None and not os.path.isfile(args.image):
+        p.error(f"argument --image: {args.image} not found")
+    if args.method == "hogan" and not os.path.isfile(args.checkpoint):
+        p.error(f"argument --checkpoint: {args.checkpoint} not found (train one with `python train.py`, or use "
+                f"--method coarse / classical)")
     text = args.text if args.text is not None or args.image is not None else "HOGAN 2022"
     res = run(args.checkpoint, args.out, text=text if args.image is None else None, logo_path=args.image, pos=args.pos,
               scale=args.scale, seed=args.seed, num_targets=args.targets, device=args.device, color=tuple(args.color) if args.color else None,
@@ -188,4 +205,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from hogan.utils.cli import run_cli
+
+    sys.exit(run_cli(main))

@@ -69,8 +69,11 @@ def choose_pairs(base, seed: Optional[int], num_pairs: Optional[int] = None,
         ``"drawn-seed<seed>"``.
 
     Raises:
-        ValueError: no pairs.
+        ValueError: ``num_pairs`` is not None and not a positive int (``-1`` would drop pairs by
+            negative slicing), or there are no pairs.
     """
+    if num_pairs is not None and (not isinstance(num_pairs, int) or isinstance(num_pairs, bool) or num_pairs < 1):
+        raise ValueError(f"num_pairs must be a positive int (or None for all), got {num_pairs!r}")
     path = getattr(base, "test_pairs_path", None)
     if use_fixed and path and os.path.isfile(path):
         ids, _ = load_pairs(path)

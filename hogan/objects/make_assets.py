@@ -4,11 +4,12 @@ For every registered procedural object (default resolution, 256 x 256 texture) t
 ``<out>/<name>.npz`` (``verts`` float32, ``faces`` int32, ``uvs`` float32, ``face_uvs`` int32 and
 a JSON ``meta`` with the generator source hash and the texture's sha256) and ``<out>/<name>.png``
 (the texture). Files are byte-for-byte deterministic (fixed zip timestamps) and written
-atomically. ``--check`` only verifies that the assets exist and match the current code.
+atomically. ``--check`` only verifies that the assets exist and match the current code. A mistake
+(a bad option or object name, an unwritable output) prints one ``error: ...`` line and exits with
+status 2 (``--debug`` or ``HOGAN_DEBUG=1``: the traceback).
 """
 from __future__ import annotations
 
-import argparse
 import io
 import os
 import sys
@@ -22,6 +23,7 @@ from hogan.objects.procedural import (
     DEFAULT_ASSET_DIR, _read_cached, asset_paths, asset_payload, generate_procedural_object,
     list_procedural_objects,
 )
+from hogan.utils.config import ArgumentParser
 from hogan.utils.image import encode_png
 from hogan.utils.io import atomic_write_bytes
 
@@ -68,11 +70,12 @@ def stale_assets(out: Path, names: Optional[Sequence[str]] = None) -> List[str]:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Command line (``--out``, ``--names``, ``--check``); returns 0, or 1 when ``--check`` finds stale assets."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(prog="python -m hogan.objects.make_assets", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=DEFAULT_ASSET_DIR, help="output folder (default: %(default)s)")
     parser.add_argument("--names", nargs="*", default=None, choices=list_procedural_objects(),
                         help="objects to write (default: all)")
     parser.add_argument("--check", action="store_true", help="only check that the assets are present and current")
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error (also HOGAN_DEBUG=1)")
     args = parser.parse_args(argv)
     if args.check:
         stale = stale_assets(args.out, args.names)
@@ -90,4 +93,6 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from hogan.utils.cli import run_cli
+
+    sys.exit(run_cli(main))

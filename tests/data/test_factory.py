@@ -65,3 +65,34 @@ def test_model_section_errors_name_the_key():
     with pytest.raises(TypeError, match="model.generator must be a mapping"):
         ExperimentConfig.from_dict({"model": {"generator": 3}})
     assert ExperimentConfig.from_dict({}).model.generator == GeneratorConfig.preset("cpu")
+
+
+def test_synthetic_data_args_root_reads_a_generated_folder(synthetic_cache):
+    """``data.args.root`` names a generated synthetic set: the config resolves to just the root, the
+    dataset is read from it (no generation), and test.py's config keeps it (the seed only draws pairs).
+    Settings of a set to generate cannot be given with it (the folder has its own)."""
+    from hogan.apps.evaluation import resolve_test_config
+    from hogan.data.factory import build_frame_dataset
+    from hogan.data.synthetic import SyntheticDataset
+
+    tiny = os.path.join(ROOT, "configs", "synthetic_tiny.yaml")
+    generated = build_frame_dataset(load_config(tiny).data, "test")
+    assert isinstance(generated, SyntheticDataset)
+    root_only = f"data.args={{root: {generated.root}}}"
+    cfg = load_config(tiny, [root_only])
+    assert cfg.data.args == {"root": generated.root}
+    assert ExperimentConfig.from_dict({"data": {"args": {"root": generated.root}, "image_size": 64}}).data.args == \
+        {"root": generated.root}
+    again = ExperimentConfig.from_dict(yaml.safe_load(cfg.to_yaml()))
+    assert again == cfg
+    for split in ("train", "test"):
+        a, b = build_frame_dataset(cfg.data, split), build_frame_dataset(load_config(tiny).data, split)
+        assert a.root == generated.root and a.frame_ids() == b.frame_ids()
+    cfg, seed = resolve_test_config(None, tiny, overrides=[root_only])
+    assert cfg.data.args == {"root": generated.root} and seed is None
+    cfg, seed = resolve_test_config(None, tiny, seed=5, overrides=[root_only])
+    assert cfg.data.args == {"root": generated.root} and seed == 5
+    with pytest.raises(ValueError, match="only used when data.args.root is not set"):
+        load_config(tiny, [f"data.args.root={generated.root}"])     # the tiny config's own settings are set
+    with pytest.raises(ValueError, match="data.image_size=128 but the synthetic dataset has 64"):
+        build_frame_dataset(ExperimentConfig.from_dict({"data": {"args": {"root": generated.root}}}).data, "test")

@@ -82,8 +82,14 @@ def test_choose_pairs_fixed_drawn_and_truncated(tmp_path):
     assert label == "drawn-seed3" and drawn == make_test_pairs(base, 5, seed=3)
     base.test_pairs_path = str(tmp_path / "missing.json")
     assert choose_pairs(base, seed=None, num_pairs=4) == (make_test_pairs(base, 4, seed=0), "drawn-seedNone")
+    # a count that is not positive is refused (-1 would silently drop the last pair by slicing)
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(ValueError, match=rf"num_pairs must be a positive int .*got {bad!r}"):
+            choose_pairs(_Frames(path), seed=0, num_pairs=bad)
+    empty = str(tmp_path / "empty.json")
+    save_pairs(empty, [], base=base)
     with pytest.raises(ValueError, match="no test pairs"):
-        choose_pairs(_Frames(path), seed=0, num_pairs=0)
+        choose_pairs(_Frames(empty), seed=0)
 
 
 def test_protocol():

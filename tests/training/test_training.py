@@ -54,7 +54,7 @@ def test_config_rejects_unknown_keys_and_lists_valid_ones():
         ExperimentConfig.from_dict({"train": {"max_stpes": 3}})
     with pytest.raises(ValueError, match="valid sections"):
         ExperimentConfig.from_dict({"trian": {}})
-    with pytest.raises(ValueError, match="unknown LossConfig keys"):
+    with pytest.raises(ValueError, match=r"unknown config keys \['loss.lambda_foo'\]; valid keys of loss"):
         ExperimentConfig.from_dict({"loss": {"lambda_foo": 1}})
     with pytest.raises(ValueError, match="GeneratorConfig|unknown"):
         ExperimentConfig.from_dict({"model": {"generator": {"preset": "cpu", "widht": 3}}})

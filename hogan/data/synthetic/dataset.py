@@ -58,6 +58,7 @@ from hogan.data.synthetic.appearance import sample_identity
 from hogan.data.synthetic.config import GENERATOR_VERSION, SyntheticConfig, default_cache_root
 from hogan.data.synthetic.grasp import axis_angle, rodrigues, sequence_poses
 from hogan.data.synthetic.render import SyntheticContext, atlas_image, render_frames, segmentation_image
+from hogan.utils.config import config_from_dict
 from hogan.utils.errors import DataError, MissingFileError
 from hogan.utils.image import write_png
 from hogan.utils.io import atomic_write_bytes, default_dir_mode
@@ -316,7 +317,8 @@ class SyntheticDataset(FrameDataset):
         if unknown:
             raise TypeError(f"unknown synthetic dataset arguments {unknown}; valid: "
                             f"{['root', 'cache_root', 'generate', 'progress'] + fields}")
-        return {"root": None, "cache_root": cache_root, **SyntheticConfig(**args).to_dict(), **runtime}
+        cfg = config_from_dict(SyntheticConfig, args, "data.args")
+        return {"root": None, "cache_root": cache_root, **cfg.to_dict(), **runtime}
 
     def __init__(self, root: Optional[str] = None, split: str = "train", cache_root: Optional[str] = None,
                  generate: bool = True, progress: bool = True, **config):
