@@ -21,6 +21,7 @@ setup(
         "tqdm>=4.60",
         "pillow>=9.0",
         "xatlas>=0.0.9",
+        "ai-edge-litert>=1.2,<3",
     ],
     extras_require={
         "dev": ["pytest>=7.0", "smplx==0.1.28"],
