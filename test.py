@@ -55,12 +55,14 @@ def main(argv=None) -> int:
     p.add_argument("--device", default="cpu")
     p.add_argument("--batch-size", type=int, default=8, help="pairs per batch (>= 1; default: %(default)s)")
     p.add_argument("--no-images", action="store_true", help="write metrics only")
+    p.add_argument("--no-keypoints", action="store_true",
+                   help="skip the hand keypoint metric (MediaPipe landmarks on generated vs ground-truth images)")
     p.add_argument("--debug", action="store_true", help="show the traceback of an error (also HOGAN_DEBUG=1)")
     p.add_overrides("config overrides, e.g. data.args.root=/data/ho3d (any position)")
     args = p.parse_args(argv)
     run_test(args.checkpoint, args.out, config=args.config, data=args.data, split=args.split, seed=args.seed,
              num_pairs=args.num_pairs, method=args.method, device=args.device, batch_size=args.batch_size,
-             write_images=not args.no_images, overrides=args.overrides)
+             write_images=not args.no_images, overrides=args.overrides, keypoints=not args.no_keypoints)
     return 0
 
 

@@ -159,3 +159,33 @@ def test_entry_points_have_help():
                 ["-m", "hogan.apps.edit_texture"]):
         res = subprocess.run([sys.executable, *mod, "--help"], cwd=ROOT, capture_output=True, text=True, timeout=120)
         assert res.returncode == 0 and "usage" in res.stdout.lower(), mod
+
+
+def test_keypoint_metric_in_the_evaluation(tiny_checkpoint, tmp_path):
+    """test.py's keypoint metric: the target pose's keypoints from the pipeline's hand; the ground
+    truth scored as the generated image gives exactly zero paired differences."""
+    pytest.importorskip("ai_edge_litert")
+    from hogan.apps import load_inference
+    from hogan.apps.evaluation import _target_keypoints, run_test
+    from hogan.data.factory import build_frame_dataset
+    from hogan.metrics.evaluate import choose_pairs, evaluate, make_protocol
+
+    res = run_test(tiny_checkpoint, str(tmp_path / "kp"), num_pairs=4, write_images=False, verbose=False)
+    assert res["keypoints"]["num_pairs"] == 4 and res["keypoints"]["num_skipped"] == 0
+    assert json.load(open(tmp_path / "kp" / "metrics.json"))["keypoints"] == res["keypoints"]
+    model = load_inference(tiny_checkpoint)
+    base = build_frame_dataset(model.config.data, "test")
+    pairs, label = choose_pairs(base, 0, 4, use_fixed=True)
+
+    def oracle(batch):
+        out = model.generate(batch, method="coarse")
+        return {"image": batch["tgt"]["image"], "maps": out["maps"]}
+
+    got = evaluate(oracle, base, pairs, str(tmp_path / "oracle"), protocol=make_protocol("synthetic", "test", 64, 4,
+                   label, 0), write_images=False, progress=False, keypoints=_target_keypoints(model.pipeline.hand_model))
+    diff = got["keypoints"]["all"]["difference"]
+    assert diff["mean_error_px"]["mean"] == 0 and diff["pck"]["mean"] == 0
+    assert got["keypoints"]["all"]["generated"] == got["keypoints"]["all"]["ground_truth"]
+    off = run_test(tiny_checkpoint, str(tmp_path / "nokp"), num_pairs=2, write_images=False, verbose=False,
+                   keypoints=False)
+    assert "keypoints" not in off

@@ -167,11 +167,22 @@ def _check_count(value, name: str) -> None:
         raise ConfigError(f"{name} must be a positive int, got {value!r}")
 
 
+def _target_keypoints(hand_model):
+    """``batch -> (B, 21, 2)``: the target side's hand keypoints in image pixels (SNAP order)."""
+    from hogan.metrics.keypoints import pose_keypoints_px
+
+    return lambda batch: pose_keypoints_px(hand_model, batch["tgt"])
+
+
 def run_test(checkpoint: Optional[str], out: str, *, config: Optional[str] = None, data: Optional[str] = None,
              split: Optional[str] = None, seed: Optional[int] = None, num_pairs: Optional[int] = None,
              method: str = "hogan", device: str = "cpu", batch_size: int = 8, write_images: bool = True,
-             overrides: Sequence[str] = (), verbose: bool = True) -> Dict[str, Any]:
+             overrides: Sequence[str] = (), verbose: bool = True, keypoints: bool = True) -> Dict[str, Any]:
     """Evaluate ``method`` on the test pairs and write ``<out>/metrics.json`` (and images); returns its dict.
+
+    ``keypoints`` adds the keypoint metric (:mod:`hogan.metrics.keypoints`): hand landmarks on the
+    generated and the ground-truth target from a crop placed by the target pose, whose keypoints
+    come from the pipeline's hand model posed with the target annotations.
 
     ``seed=None`` evaluates the dataset's fixed pair list when it has one; a seed draws the pairs
     (and, for the synthetic set, generates the split) with it. ``split=None`` picks the dataset's
@@ -229,7 +240,8 @@ def run_test(checkpoint: Optional[str], out: str, *, config: Optional[str] = Non
     result = evaluate(lambda batch: model.generate(batch, method=method), base, pairs, out,
                       protocol=protocol, method=method, batch_size=batch_size, write_images=write_images,
                       device=device, checkpoint=checkpoint if need_g else None,
-                      data_config=cfg.to_dict()["data"], progress=verbose)
+                      data_config=cfg.to_dict()["data"], progress=verbose,
+                      keypoints=_target_keypoints(model.pipeline.hand_model) if keypoints else None)
     if verbose:
         for line in summary_lines(result):
             print(line)

@@ -21,7 +21,10 @@ Scoring (all on the dataset's resolution):
 
 ``metrics.json`` holds ``method``, ``protocol`` (its name), ``protocol_details``, ``checkpoint``,
 ``num_pairs``, ``metrics``, ``regions``, the three period-2 figures, ``unavailable`` (metric ->
-why it has no value), ``versions`` and ``data`` (the data config, for the record).
+why it has no value), ``versions``, ``data`` (the data config, for the record) and, when a
+``keypoints`` function is given, ``keypoints`` (:meth:`hogan.metrics.keypoints.KeypointMetric.compute`:
+landmark error and PCK@0.1 of the generated and of the ground-truth images against the target pose,
+presence rates, paired differences with 95 % bootstrap intervals, with and without the thumb).
 """
 from __future__ import annotations
 
@@ -119,6 +122,7 @@ def evaluate(
     data_config: Optional[Mapping[str, Any]] = None,
     metric_names: Sequence[str] = DEFAULT_METRICS,
     progress: bool = True,
+    keypoints: Optional[Callable[[Mapping[str, Any]], torch.Tensor]] = None,
 ) -> Dict[str, Any]:
     """Evaluate ``generate`` on ``pairs`` of ``base``; write ``<out_dir>/metrics.json`` atomically.
 
@@ -136,6 +140,12 @@ def evaluate(
         data_config: the data config dict, recorded as ``data``.
         metric_names: the :class:`~hogan.metrics.suite.MetricSuite` metrics.
         progress: show a tqdm progress bar.
+        keypoints: ``keypoints(batch) -> (B, 21, 2)`` the target pose's hand keypoints in image
+            pixels (SNAP / MediaPipe order, continuous pixel coordinates): enables the keypoint
+            metric (:class:`hogan.metrics.keypoints.KeypointMetric`: landmarks on the generated
+            and the ground-truth image from the same crop). Pairs whose target has no hand pose
+            (``has_hand_pose`` False) are counted and skipped. When the landmark model or its
+            runtime is missing, ``keypoints`` is null and ``unavailable["keypoints"]`` says why.
 
     Returns:
         The dict written to ``metrics.json`` (see the module docstring).
@@ -155,6 +165,14 @@ def evaluate(
 
     regions = RegionMetrics()
     p2 = {"generated": 0.0, "target": 0.0, "error": 0.0}
+    kp_metric, kp_unavailable = None, None
+    if keypoints is not None:
+        from hogan.metrics.keypoints import KeypointMetric
+
+        try:
+            kp_metric = KeypointMetric()
+        except (ImportError, FileNotFoundError) as exc:
+            kp_unavailable = str(exc)
     n = len(pairs)
     k = 0
     for start in tqdm(range(0, n, batch_size), desc=f"test ({method})", unit="batch", disable=not progress):
@@ -172,6 +190,11 @@ def evaluate(
         err = pred01 - target01
         err_power = (err - err.mean((2, 3), keepdim=True)).square().mean((1, 2, 3)).double()
         p2["error"] += float((period2_energy(err) * err_power).sum())
+        if kp_metric is not None:
+            from hogan.metrics.keypoints import has_hand_pose
+
+            kp_metric.update(pred01, target01, keypoints(batch).to(pred01.device),
+                             valid=has_hand_pose(batch["tgt"]).to(pred01.device))
         if write_images:
             for b in range(target.shape[0]):
                 stem = _stem(batch, b, k + b)
@@ -181,12 +204,15 @@ def evaluate(
                 write_png(os.path.join(img_dir, f"{stem}_mask.png"), fg[b].float(), value_range=(0, 1))
         k += target.shape[0]
     metrics, unavailable = suite.compute()
+    if kp_unavailable is not None:
+        unavailable = {**unavailable, "keypoints": kp_unavailable}
     result = {"method": method, "protocol": protocol["name"], "protocol_details": dict(protocol),
               "checkpoint": os.path.abspath(checkpoint) if checkpoint else None, "num_pairs": n,
               "metrics": metrics, "regions": regions.compute(),
               "period2_energy": p2["generated"] / n, "period2_energy_target": p2["target"] / n,
               "period2_mse_error": p2["error"] / n,
               "unavailable": unavailable, "versions": suite.versions,
+              **({"keypoints": kp_metric.compute() if kp_metric is not None else None} if keypoints is not None else {}),
               "data": None if data_config is None else dict(data_config)}
     atomic_write_bytes(os.path.join(out_dir, "metrics.json"), json.dumps(result, indent=1, allow_nan=True).encode())
     return result
@@ -200,5 +226,9 @@ def summary_lines(result: Mapping[str, Any]) -> List[str]:
                  f"{name} {'n/a' if r['psnr'] is None else format(r['psnr'], '.2f')} / "
                  f"{'n/a' if r['l1'] is None else format(r['l1'], '.4f')} / {100 * r['fraction']:.1f}%"
                  for name, r in result["regions"].items())]
+    if result.get("keypoints"):
+        from hogan.metrics.keypoints import summary_lines as keypoint_lines
+
+        lines += keypoint_lines(result["keypoints"])
     lines += [f"[hogan] {name} unavailable: {why}" for name, why in result["unavailable"].items()]
     return lines
