@@ -59,7 +59,8 @@ class DataConfig:
         image_size: image side; must agree with the dataset.
         hand_model: ``procedural`` or a MANO path (file or folder) for real data.
         objects: object names for the surface atlas (empty: every object of the dataset).
-        ycb_root: YCB models root for real data (else ``$HOGAN_YCB_ROOT``).
+        ycb_root: YCB models root for real data, used when the dataset knows no root of its own
+            (HO-3D's ``ycb_root`` argument, DexYCB's ``<root>/models``); else ``$HOGAN_YCB_ROOT``.
         obj_max_faces: face budget of object meshes in the atlas.
         atlas_size: chart side of the unified surface space.
         bg_dilate: seam band (odd kernel, pixels) by which silhouettes are dilated when masking
