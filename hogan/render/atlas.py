@@ -31,7 +31,7 @@ from hogan.render.raster import Fragments, rasterize
 from hogan.render.warp import pixel_grid, sample_at
 from hogan.utils.checks import check_tensor
 
-__all__ = ["AtlasPart", "SurfaceAtlas", "hand_atlas_part", "object_atlas_part", "texture_to_chart",
+__all__ = ["AtlasPart", "ObjectTexels", "SurfaceAtlas", "hand_atlas_part", "object_atlas_part", "texture_to_chart",
            "face_topology_codes"]
 
 
@@ -69,6 +69,39 @@ class AtlasPart:
             raise ValueError(f"{self.name}.uvs must lie in [0, 1], got [{float(self.uvs.min())}, {float(self.uvs.max())}]")
         if self.texture is not None:
             check_tensor(self.texture, f"{self.name}.texture", (3, None, None), "float")
+
+
+@dataclass(frozen=True)
+class ObjectTexels:
+    """The texel list of one object's atlas (hand chart then object chart), for the batch maps.
+
+    ``N = Nh + No`` entries (``No`` the longest object list of the atlas, shorter lists padded);
+    everything is static per atlas and object, so :meth:`SurfaceAtlas.object_texels` builds it
+    once per device.
+
+    Attributes:
+        idx: ``(N,)`` int64 flat atlas index ``row * width + col``; padding entries point at the
+            first gap texel ``(0, S)`` (which no chart covers).
+        face: ``(N,)`` int64 combined-mesh face (``F^u``), ``-1`` on padding.
+        bary: ``(N, 3)`` float32 barycentric weights (``W^u``), 0 on padding.
+        corners: ``(3, N)`` int64 combined-mesh vertex of each corner (face 0's on padding).
+        weights: ``(3, N, 1)`` float32, ``bary`` corner-major.
+        valid: ``(N,)`` bool, not padding.
+        padded: whether any entry is padding.
+        num_hand: ``Nh``, the hand texels come first; num_obj: this object's texels.
+        uv_mask: ``(1, S, Wa)`` float32 {0, 1}: the texels of the two charts.
+    """
+
+    idx: torch.Tensor
+    face: torch.Tensor
+    bary: torch.Tensor
+    corners: torch.Tensor
+    weights: torch.Tensor
+    valid: torch.Tensor
+    padded: bool
+    num_hand: int
+    num_obj: int
+    uv_mask: torch.Tensor
 
 
 def hand_atlas_part(hand_model) -> AtlasPart:
@@ -166,6 +199,10 @@ class SurfaceAtlas:
             face (:func:`face_topology_codes`).
         chart_textures: ``(K, 3, S, S)`` float32, each object's texture resampled into its chart
             (:func:`texture_to_chart`), in ``[-1, 1]``.
+
+    :meth:`texel_tables` lists the chart texels per sample; :meth:`object_texels` keeps the same
+    lists per object (with their corner vertices and the chart mask) for the batch maps of
+    :mod:`hogan.render.surface`.
     """
 
     def __init__(self, hand: AtlasPart, objects: Sequence[AtlasPart], size: int = 128,
@@ -254,6 +291,38 @@ class SurfaceAtlas:
             self._obj_tex_idx[k, :n] = idx
             self._obj_tex_face[k, :n] = face
             self._obj_tex_bary[k, :n] = bary
+
+    def object_texels(self, obj: int, device=None) -> "ObjectTexels":
+        """Cached per-object texel tables for the per-batch maps (see :class:`ObjectTexels`).
+
+        Args:
+            obj: object index in ``[0, K)``.
+            device: where the tables are wanted (default: the atlas' device); they are built on
+                first use per device and kept.
+        """
+        dev = torch.device(device) if device is not None else self.device
+        cache = self.__dict__.setdefault("_texel_cache", {})
+        key = (str(dev), int(obj))
+        if key not in cache:
+            k = int(obj)
+            if not 0 <= k < self.num_objects:
+                raise ValueError(f"obj_idx = {k} is not in [0, {self.num_objects})")
+            n_obj = int((self._obj_tex_face[k] >= 0).sum())
+            face = torch.cat([self._hand_tex_face, self._obj_tex_face[k]]).to(dev)
+            bary = torch.cat([self._hand_tex_bary, self._obj_tex_bary[k]]).to(dev)
+            valid = face >= 0
+            # Padding entries (face -1) point at the first gap texel: no chart covers it, and every
+            # value they leave there is 0 once the maps are masked.
+            idx = torch.cat([self._hand_tex_idx, self._obj_tex_idx[k]]).to(dev)
+            idx = torch.where(valid, idx, torch.full_like(idx, self.size))
+            corners = self.faces.to(dev)[face.clamp_min(0)]
+            mask = torch.zeros(self.size * self.width, device=dev)
+            mask[idx[valid]] = 1.0
+            cache[key] = ObjectTexels(
+                idx=idx, face=face, bary=bary, corners=corners.t().contiguous(),
+                weights=bary.t().contiguous()[:, :, None], valid=valid, padded=bool((~valid).any()), num_hand=int(self._hand_tex_idx.numel()),
+                num_obj=n_obj, uv_mask=mask.view(1, self.size, self.width))
+        return cache[key]
 
     @property
     def num_faces(self) -> int:

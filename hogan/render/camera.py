@@ -41,7 +41,8 @@ def project(points: torch.Tensor, K: torch.Tensor, min_depth: float = 1e-9) -> t
 
     Returns:
         ``(B, N, 3)``: pixel ``x, y`` in the rasterizer convention (centre of pixel ``(i, j)`` at
-        ``(j + 0.5, i + 0.5)``) and the camera depth ``z``. Differentiable.
+        ``(j + 0.5, i + 0.5)``) and the camera depth ``z``. Differentiable. Without autograd the
+        same values are computed in place in the matmul's output (no temporaries).
     """
     dims = check_tensor(points, "points", ("B", None, 3), "float")
     if K.dim() == 2:
@@ -49,10 +50,18 @@ def project(points: torch.Tensor, K: torch.Tensor, min_depth: float = 1e-9) -> t
     check_tensor(K, "K", (dims["B"], 3, 3), "float")
     K = K.to(points.dtype)
     cam = torch.matmul(points, K.transpose(1, 2))  # (B, N, 3): (fx x + s y + cx z, fy y + cy z, z)
-    z = points[..., 2:3]
-    denom = torch.where(z.abs() < min_depth, torch.full_like(z, min_depth), z)
-    xy = cam[..., :2] / denom + 0.5
-    return torch.cat([xy, z], dim=-1)
+    if torch.is_grad_enabled() and (points.requires_grad or K.requires_grad):
+        z = points[..., 2:3]
+        denom = torch.where(z.abs() < min_depth, torch.full_like(z, min_depth), z)
+        xy = cam[..., :2] / denom + 0.5
+        return torch.cat([xy, z], dim=-1)
+    # Same values without autograd, in place: x / denom + 0.5, y / denom + 0.5, then z itself.
+    z = points[..., 2]
+    zc = z.contiguous()
+    denom = torch.where(zc.abs() < min_depth, torch.full((), min_depth, dtype=zc.dtype, device=zc.device), zc)
+    cam.div_(denom[..., None]).add_(0.5)
+    cam[..., 2] = z
+    return cam
 
 
 def opengl_to_opencv_points(points):

@@ -31,6 +31,14 @@ a small tolerance: a surface point on face ``f`` projecting into source pixel ``
 when ``f`` is the face seen at ``p``, *or* the face seen there belongs to the same part (hand /
 object) and its depth at the pixel centre is within ``depth_tol`` of the point's depth (faces
 smaller than a pixel never win a pixel centre, so the exact test alone would mark them occluded).
+
+Implementation (the values are those of the formulas above, operation for operation; only the
+amount of work differs): the texel lists of each object (``F^u``, ``W^u``, the corner vertices,
+the chart mask) are built once per atlas and device (:meth:`SurfaceAtlas.object_texels`); the
+per-pixel maps are evaluated on the covered pixels only and scattered into zero maps; off the
+CPU the source and target poses are rasterized in one call; projections always run on the same
+full tensors as the formulas (a batched matmul is only known to give the same bits for a row
+within one shape of call, so the shapes are kept).
 """
 from __future__ import annotations
 
@@ -97,48 +105,118 @@ def part_masks(pix_to_face: torch.Tensor, num_hand_faces: int) -> PartMasks:
 # ----------------------------------------------------------------------------------------------
 # shared lookups
 
-def _gather_pixels(img_flat: torch.Tensor, xy: torch.Tensor, height: int, width: int):
-    """Value of a per-pixel map ``(B, H*W[, C])`` at the pixel containing ``xy (B, N, 2)``.
+def _pixel_index(xy: torch.Tensor, height: int, width: int):
+    """Flat index ``i * W + j`` of the pixel containing each position ``xy (..., 2)``.
 
-    Returns ``(values (B, N[, C]), inside (B, N) bool)``; outside the image the value is that of
-    pixel 0 and ``inside`` is False.
+    Returns ``(index (...) int64, inside (...) bool)``; outside the image (or for NaN) the index
+    is 0.
     """
-    j = torch.floor(xy[..., 0]).long()
-    i = torch.floor(xy[..., 1]).long()
-    inside = (j >= 0) & (j < width) & (i >= 0) & (i < height)
-    lin = torch.where(inside, i * width + j, torch.zeros_like(i))
-    if img_flat.dim() == 2:
-        return torch.gather(img_flat, 1, lin), inside
-    return torch.gather(img_flat, 1, lin[..., None].expand(-1, -1, img_flat.shape[2])), inside
+    fx, fy = torch.floor(xy[..., 0]), torch.floor(xy[..., 1])
+    cx, cy = fx.clamp(0, width - 1), fy.clamp(0, height - 1)
+    inside = (cx == fx).logical_and_(cy == fy)  # False for NaN
+    if height * width <= (1 << 24):  # i * W + j exact in float32
+        return cy.mul_(width).add_(cx).masked_fill_(~inside, 0.0).long(), inside
+    lin = cy.long().mul_(width).add_(cx.long())
+    return lin.masked_fill_(~inside, 0), inside
 
 
 def _visible(face: torch.Tensor, z: torch.Tensor, xy: torch.Tensor, frag: Fragments, num_hand_faces: int,
-             depth_tol: float) -> torch.Tensor:
-    """Visibility (module docs) of surface points (face ``(B, N)``, depth ``z``, projection ``xy``) in ``frag``."""
+             depth_tol: float, batch: Optional[torch.Tensor] = None) -> torch.Tensor:
+    """Visibility (module docs) of surface points in ``frag``.
+
+    Args:
+        face: ``(B, N)`` int64 face of each point (``-1``: no point, never visible), or ``(N,)``
+            with ``batch``.
+        z: depth of each point, xy: ``(..., 2)`` its projection (shaped like ``face``).
+        frag: the rasterization ``(B, H, W)`` to test against.
+        batch: optional ``(N,)`` int64 sample of each point when ``face`` is flat.
+
+    Returns a bool tensor shaped like ``face``.
+    """
     bsz, height, width = frag.pix_to_face.shape
-    seen, inside = _gather_pixels(frag.pix_to_face.reshape(bsz, -1), xy, height, width)
-    zseen, _ = _gather_pixels(frag.zbuf.reshape(bsz, -1), xy, height, width)
+    lin, inside = _pixel_index(xy, height, width)
+    if batch is None:
+        seen = torch.gather(frag.pix_to_face.reshape(bsz, -1), 1, lin)
+        zseen = torch.gather(frag.zbuf.reshape(bsz, -1), 1, lin)
+    else:
+        lin = lin + batch * (height * width)
+        seen = frag.pix_to_face.reshape(-1).index_select(0, lin)
+        zseen = frag.zbuf.reshape(-1).index_select(0, lin)
     same = seen == face
     same_part = (seen >= 0) & ((seen < num_hand_faces) == (face < num_hand_faces))
     near = (z - zseen).abs() <= depth_tol
     return inside & (face >= 0) & (same | (same_part & near))
 
 
-def _surface_points(verts: torch.Tensor, faces: torch.Tensor, face: torch.Tensor, bary: torch.Tensor):
-    """Camera-space points ``sum_k bary_k V[faces[face, k]]``: ``(B, N, 3)`` (0 where face < 0)."""
-    corners = faces[face.clamp_min(0)]  # (B, N, 3)
-    out = None
-    for k in range(3):  # explicit corner sum: a strided reduction over a size-3 axis is slow on CPU
-        vk = torch.gather(verts, 1, corners[..., k:k + 1].expand(-1, -1, 3))
-        term = vk * bary[..., k:k + 1]
-        out = term if out is None else out.add_(term)
-    return out * (face >= 0)[..., None].to(out.dtype)
+def _corner_sum(verts: torch.Tensor, corners: torch.Tensor, weights: torch.Tensor, out: Optional[torch.Tensor] = None):
+    """Barycentric points ``((v_0 w_0) + (v_1 w_1)) + (v_2 w_2)``, ``v_k = verts[corners[k]]``.
+
+    Args:
+        verts: ``(V, 3)`` float; corners: ``(3, N)`` int64 rows into ``verts``; weights:
+            ``(3, N, 1)`` float; out: optional ``(N, 3)`` destination.
+
+    Returns ``(N, 3)`` (the same products and sums, in the same order, as every other path).
+    """
+    out = torch.mul(verts.index_select(0, corners[0]), weights[0], out=out)
+    out.add_(verts.index_select(0, corners[1]).mul_(weights[1]))
+    return out.add_(verts.index_select(0, corners[2]).mul_(weights[2]))
 
 
-def _pixel_tables(frag: Fragments):
-    """Covered pixels of a rasterization: ``(face (B, HW), bary (B, HW, 3))`` (face -1 empty)."""
-    bsz = frag.pix_to_face.shape[0]
-    return frag.pix_to_face.reshape(bsz, -1), frag.bary.reshape(bsz, -1, 3)
+class _Covered(NamedTuple):
+    """The covered pixels of a rasterization ``(B, H, W)``, in flat order."""
+
+    pix: torch.Tensor   #: ``(n,)`` int64 flat pixel ``b * H * W + q``
+    b: torch.Tensor     #: ``(n,)`` int64 sample
+    q: torch.Tensor     #: ``(n,)`` int64 pixel ``i * W + j`` inside the sample
+    face: torch.Tensor  #: ``(n,)`` int64 face seen there
+    bary: torch.Tensor  #: ``(n, 3)`` its barycentric weights
+
+
+def _covered(frag: Fragments, device=None) -> _Covered:
+    """:class:`_Covered` of ``frag`` (on ``device``, default ``frag``'s)."""
+    return _covered_pixels(frag.pix_to_face, frag.bary, device)
+
+
+def _covered_pixels(pix_to_face: torch.Tensor, bary: Optional[torch.Tensor], device=None) -> _Covered:
+    """:class:`_Covered` of a ``(B, H, W)`` face map (``bary`` ``(B, H, W, 3)`` or None: then
+    the ``bary`` field is None)."""
+    bsz, height, width = pix_to_face.shape
+    face = pix_to_face.reshape(-1)
+    pix = (face >= 0).nonzero().squeeze(1)
+    face = face.index_select(0, pix)
+    if bary is not None:
+        bary = bary.reshape(-1, 3).index_select(0, pix)
+    if device is not None:
+        pix, face = pix.to(device), face.to(device)
+        bary = bary.to(device) if bary is not None else None
+    b = torch.div(pix, height * width, rounding_mode="floor")
+    return _Covered(pix, b, pix - b * (height * width), face, bary)
+
+
+def _scatter_planes(values: torch.Tensor, cov: _Covered, bsz: int, hw: int) -> torch.Tensor:
+    """Per-pixel values of the covered pixels into a channel-first map.
+
+    Args:
+        values: ``(n, C)`` one row per covered pixel; cov: the pixels; hw: ``H * W``.
+
+    Returns ``(B, C, H * W)`` of ``values``' dtype, 0 on the other pixels.
+    """
+    ch = values.shape[1]
+    out = values.new_zeros(bsz * ch * hw)
+    base = cov.q + cov.b * (ch * hw)
+    for c in range(ch):
+        out.index_copy_(0, base + c * hw, values[:, c])
+    return out.view(bsz, ch, hw)
+
+
+def _texel_tables(atlas: SurfaceAtlas, obj_idx: torch.Tensor, device):
+    """The cached :class:`~hogan.render.atlas.ObjectTexels` of each sample and ``(B, N)`` views of
+    their ``idx``, ``face`` (expanded without a copy when the batch shows one object)."""
+    tabs = [atlas.object_texels(k, device) for k in obj_idx.tolist()]
+    if all(t is tabs[0] for t in tabs):
+        bsz = len(tabs)
+        return tabs, tabs[0].idx.expand(bsz, -1), tabs[0].face.expand(bsz, -1)
+    return tabs, torch.stack([t.idx for t in tabs]), torch.stack([t.face for t in tabs])
 
 
 # ----------------------------------------------------------------------------------------------
@@ -191,33 +269,35 @@ def source_to_atlas(atlas: SurfaceAtlas, src_verts: torch.Tensor, K_src: torch.T
     if not -1.0 <= fill_value <= 1.0:
         raise ValueError(f"fill_value must be in [-1, 1], got {fill_value}")
     dev = src_image.device
-    faces = atlas.faces.to(dev)
     fh = atlas.num_hand_faces
     size, aw = atlas.size, atlas.width
+    n_tex = size * aw
     src_verts = src_verts.to(dev, torch.float32)
-    # Eq. 1: texel -> surface point -> source pixel.
-    t_idx, t_face, t_bary = atlas.texel_tables(obj_idx.to(dev))
-    pts = _surface_points(src_verts, faces, t_face, t_bary)  # (B, N, 3) camera space
+    tabs, t_idx, t_face = _texel_tables(atlas, obj_idx, dev)
+    # Eq. 1: texel -> surface point -> source pixel (the texel tables are cached per object).
+    pts = torch.empty(bsz, t_idx.shape[1], 3, device=dev)
+    for b, t in enumerate(tabs):
+        _corner_sum(src_verts[b], t.corners, t.weights, out=pts[b])
+        if t.padded:
+            pts[b].masked_fill_(~t.valid[:, None], 0.0)
     xy_s = project(pts, K_src.to(dev))[..., :2]
     # Eq. 2: occlusion.
     vis = _visible(t_face, pts[..., 2], xy_s, frag_src, fh, depth_tol)
-    # Eq. 3: warp the source appearance, keep the visible hand texels.
-    colour = sample_at(src_image, xy_s[:, :, None, :])[..., 0].transpose(1, 2)  # (B, N, 3)
-    hand_tex = t_face < fh
-    fill = torch.full_like(colour, fill_value)
-    colour = torch.where((vis & hand_tex)[..., None], colour, fill)
+    # Eq. 3: warp the source appearance onto the hand texels (the first ``nh`` of every list; the
+    # object chart shows the known texture below).
+    nh = tabs[0].num_hand
+    colour = sample_at(src_image, xy_s[:, :nh, None, :])[..., 0]  # (B, 3, nh)
+    colour = torch.where(vis[:, None, :nh], colour, torch.full((), fill_value, device=dev))
+    texture_u = torch.zeros(bsz, 3, n_tex, device=dev)
+    texture_u.index_copy_(2, tabs[0].idx[:nh], colour)
+    texture_u = texture_u.view(bsz, 3, size, aw)
     valid = t_face >= 0
-    n_tex = size * aw
-    flat_idx = torch.where(valid, t_idx, torch.full_like(t_idx, n_tex))  # padding -> dump slot
-    texture_u = torch.zeros(bsz, n_tex + 1, 3, device=dev)
-    texture_u.scatter_(1, flat_idx[..., None].expand(-1, -1, 3), colour)
-    uv_to_src = torch.zeros(bsz, n_tex + 1, 2, device=dev)
-    uv_to_src.scatter_(1, flat_idx[..., None].expand(-1, -1, 2), torch.where(valid[..., None], xy_s, torch.zeros_like(xy_s)))
-    uv_vis = torch.zeros(bsz, n_tex + 1, device=dev)
-    uv_vis.scatter_(1, flat_idx, vis.float())
-    uv_mask = torch.zeros(bsz, n_tex + 1, device=dev)
-    uv_mask.scatter_(1, flat_idx, valid.float())
-    texture_u = texture_u[:, :n_tex].view(bsz, size, aw, 3).permute(0, 3, 1, 2).contiguous()
+    uv_to_src = torch.zeros(bsz, n_tex, 2, device=dev)
+    src_xy = torch.where(valid[..., None], xy_s, torch.zeros((), device=dev)) if any(t.padded for t in tabs) else xy_s
+    uv_to_src.scatter_(1, t_idx[..., None].expand(-1, -1, 2), src_xy)
+    uv_vis = torch.zeros(bsz, n_tex, device=dev)
+    uv_vis.scatter_(1, t_idx, vis.float())
+    uv_mask = torch.stack([t.uv_mask for t in tabs])  # (B, 1, S, Wa)
     # \hat I_u: the object chart shows the known texture (paper: "replace the original object region").
     x0 = size + atlas.gap
     if object_texture is not None:
@@ -225,11 +305,10 @@ def source_to_atlas(atlas: SurfaceAtlas, src_verts: torch.Tensor, K_src: torch.T
         chart = texture_to_chart(object_texture.to(dev).float(), size) * 2.0 - 1.0
     else:
         chart = atlas.chart_textures.to(dev)[obj_idx.to(dev)]
-    texture_u[:, :, :, x0:x0 + size] = chart
-    uv_mask = uv_mask[:, :n_tex].view(bsz, 1, size, aw)
-    texture_u = texture_u * uv_mask
-    return AtlasTexture(uv_to_src=uv_to_src[:, :n_tex].view(bsz, size, aw, 2),
-                        uv_visible=uv_vis[:, :n_tex].view(bsz, 1, size, aw), uv_mask=uv_mask, texture_u=texture_u)
+    # texture_u * uv_mask: only the object chart holds values outside the charts' texels.
+    torch.mul(chart, uv_mask[:, :, :, x0:x0 + size], out=texture_u[:, :, :, x0:x0 + size])
+    return AtlasTexture(uv_to_src=uv_to_src.view(bsz, size, aw, 2), uv_visible=uv_vis.view(bsz, 1, size, aw),
+                        uv_mask=uv_mask, texture_u=texture_u)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -265,15 +344,28 @@ def atlas_to_image(atlas: SurfaceAtlas, frag: Fragments, texture_u: torch.Tensor
     """
     bsz, height, width = frag.pix_to_face.shape
     check_tensor(texture_u, "texture_u", (bsz, None, atlas.size, atlas.width), "float")
-    corner_uv = atlas.face_corner_uv.to(texture_u.device)
-    face, bary = _pixel_tables(frag)
-    fc = face.clamp_min(0)
-    cuv = corner_uv[fc]  # (B, HW, 3, 2)
-    uv = cuv[:, :, 0] * bary[..., 0:1] + cuv[:, :, 1] * bary[..., 1:2] + cuv[:, :, 2] * bary[..., 2:3]
-    fg = (face >= 0)[..., None]
-    uv = uv * fg.to(uv.dtype)  # atlas pixel coords, 0 on background
-    img = sample_at(texture_u, uv.view(bsz, height, width, 2))
-    img = img * fg.view(bsz, 1, height, width).to(img.dtype)
+    return _atlas_to_image(atlas, frag, texture_u, _covered(frag, texture_u.device))
+
+
+def _atlas_to_image(atlas: SurfaceAtlas, frag: Fragments, texture_u: torch.Tensor, cov: _Covered) -> AtlasImage:
+    """:func:`atlas_to_image` with the covered pixels of ``frag`` given (on ``texture_u``'s device)."""
+    bsz, height, width = frag.pix_to_face.shape
+    dev = texture_u.device
+    cuv = atlas.face_corner_uv.to(dev).index_select(0, cov.face)  # (n, 3, 2)
+    b = cov.bary
+    uvc = cuv[:, 0] * b[:, 0:1] + cuv[:, 1] * b[:, 1:2] + cuv[:, 2] * b[:, 2:3]
+    uv = torch.zeros(bsz * height * width, 2, dtype=uvc.dtype, device=dev).index_copy_(0, cov.pix, uvc)
+    # Sample the covered pixels only, one sample at a time (0 elsewhere; grid_sample's value at a
+    # position does not depend on the other positions of the grid).
+    img = texture_u.new_zeros(bsz, texture_u.shape[1], height * width)
+    ends = torch.bincount(cov.b, minlength=bsz).cumsum(0).tolist()
+    start = 0
+    for b, end in enumerate(ends):
+        if end > start:
+            vals = sample_at(texture_u[b:b + 1], uvc[None, start:end, None, :])[0, :, :, 0]  # (C, n_b)
+            img[b].index_copy_(1, cov.q[start:end], vals)
+        start = end
+    img = img.view(bsz, -1, height, width)
     masks = part_masks(frag.pix_to_face, atlas.num_hand_faces)
     return AtlasImage(to_uv=uv.view(bsz, height, width, 2), image=img, mask_hand=masks.hand[:, None].float(),
                       mask_obj=masks.obj[:, None].float())
@@ -298,10 +390,12 @@ def topology_maps(pix_to_face: torch.Tensor, face_code: torch.Tensor) -> torch.T
     check_tensor(pix_to_face, "pix_to_face", ("B", "H", "W"), "int")
     check_tensor(face_code, "face_code", (None, None), "float")
     bsz, height, width = pix_to_face.shape
-    face = pix_to_face.reshape(bsz, -1).to(face_code.device)
-    fg = (face >= 0)[..., None]
-    topo = torch.where(fg, face_code[face.clamp_min(0)], face_code.new_zeros(1))
-    return topo.view(bsz, height, width, face_code.shape[1]).permute(0, 3, 1, 2).contiguous()
+    return _topology(_covered_pixels(pix_to_face, None, face_code.device), face_code, bsz, height, width)
+
+
+def _topology(cov: _Covered, face_code: torch.Tensor, bsz: int, height: int, width: int) -> torch.Tensor:
+    """:func:`topology_maps` of the covered pixels ``cov`` (on ``face_code``'s device)."""
+    return _scatter_planes(face_code.index_select(0, cov.face), cov, bsz, height * width).view(bsz, -1, height, width)
 
 
 def topo_hand(topo: torch.Tensor) -> torch.Tensor:
@@ -353,20 +447,29 @@ def flow_maps(atlas: SurfaceAtlas, src_verts: torch.Tensor, K_src: torch.Tensor,
     bsz, height, width = frag_tgt.pix_to_face.shape
     check_tensor(src_verts, "src_verts", (bsz, atlas.num_verts, 3), "float")
     check_tensor(K_src, "K_src", (bsz, 3, 3), "float")
+    return _flow_maps(atlas, src_verts, K_src, frag_src, frag_tgt, _covered(frag_tgt), depth_tol)
+
+
+def _flow_maps(atlas: SurfaceAtlas, src_verts: torch.Tensor, K_src: torch.Tensor, frag_src: Fragments,
+               frag_tgt: Fragments, cov: _Covered, depth_tol: float) -> FlowMaps:
+    """:func:`flow_maps` with the covered target pixels ``cov`` given (on ``frag_tgt``'s device)."""
+    bsz, height, width = frag_tgt.pix_to_face.shape
     dev = frag_tgt.pix_to_face.device
     fh = atlas.num_hand_faces
+    hw = height * width
     src_verts = src_verts.to(dev, torch.float32)
-    face_t, bary_t = _pixel_tables(frag_tgt)
-    pts_t_in_src = _surface_points(src_verts, atlas.faces.to(dev), face_t, bary_t)
-    xy_src = project(pts_t_in_src, K_src.to(dev))[..., :2]
-    base = pixel_grid(height, width, device=dev).view(1, -1, 2)
-    fg_t = (face_t >= 0)[..., None]
-    flow = torch.where(fg_t, xy_src - base, torch.zeros_like(xy_src))
-    fg_vis = _visible(face_t, pts_t_in_src[..., 2], xy_src, frag_src, fh, depth_tol)
-    flow_vis = fg_vis & (face_t < fh)
-    return FlowMaps(flow_src_from_tgt=flow.view(bsz, height, width, 2).permute(0, 3, 1, 2).contiguous(),
-                    flow_valid=flow_vis.view(bsz, 1, height, width).float(),
-                    tgt_visible=fg_vis.view(bsz, 1, height, width).float())
+    corners = atlas.faces.to(dev).index_select(0, cov.face).t() + cov.b[None] * src_verts.shape[1]  # (3, n)
+    pts_c = _corner_sum(src_verts.reshape(-1, 3), corners, cov.bary.t()[:, :, None])  # (n, 3)
+    # The projection runs on the full (B, H*W, 3) map (0 on background), as a batch matmul of one shape.
+    pts = pts_c.new_zeros(bsz * hw, 3).index_copy_(0, cov.pix, pts_c).view(bsz, hw, 3)
+    xy_c = project(pts, K_src.to(dev)).view(-1, 3).index_select(0, cov.pix)[:, :2]
+    base = pixel_grid(height, width, device=dev).view(-1, 2).index_select(0, cov.q)
+    flow = _scatter_planes(xy_c - base, cov, bsz, hw)
+    vis = _visible(cov.face, pts_c[:, 2], xy_c, frag_src, fh, depth_tol, batch=cov.b)
+    fg_vis = torch.zeros(bsz * hw, device=dev).index_copy_(0, cov.pix, vis.float())
+    flow_vis = torch.zeros(bsz * hw, device=dev).index_copy_(0, cov.pix, (vis & (cov.face < fh)).float())
+    return FlowMaps(flow_src_from_tgt=flow.view(bsz, 2, height, width), flow_valid=flow_vis.view(bsz, 1, height, width),
+                    tgt_visible=fg_vis.view(bsz, 1, height, width))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -489,14 +592,22 @@ def build_surface_maps(
         src_verts = src_verts.to(dev, torch.float32)
         tgt_verts = tgt_verts.to(dev, torch.float32)
         K_src, K_tgt = K_src.to(dev), K_tgt.to(dev)
-        frag_s = rasterize_posed(atlas, src_verts, K_src, (height, width))
-        frag_t = rasterize_posed(atlas, tgt_verts, K_tgt, (height, width))
+        if src_verts.device.type == "cpu":  # two cache-sized calls are faster on the CPU
+            frag_s = rasterize_posed(atlas, src_verts, K_src, (height, width))
+            frag_t = rasterize_posed(atlas, tgt_verts, K_tgt, (height, width))
+        else:  # one call for both poses (the same values: the faces of each sample are independent)
+            both = rasterize_posed(atlas, torch.cat([src_verts, tgt_verts]), torch.cat([K_src, K_tgt]), (height, width))
+            frag_s = Fragments(both.pix_to_face[:bsz], both.bary[:bsz], both.zbuf[:bsz])
+            frag_t = Fragments(both.pix_to_face[bsz:], both.bary[bsz:], both.zbuf[bsz:])
         tex = source_to_atlas(atlas, src_verts, K_src, frag_s, src_image, obj_idx, object_texture=object_texture,
                               fill_value=fill_value, depth_tol=depth_tol)
-        tgt = atlas_to_image(atlas, frag_t, tex.texture_u)
-        src = atlas_to_image(atlas, frag_s, tex.texture_u)
+        cov_s, cov_t = _covered(frag_s), _covered(frag_t)
+        tgt = _atlas_to_image(atlas, frag_t, tex.texture_u, cov_t)
+        src = _atlas_to_image(atlas, frag_s, tex.texture_u, cov_s)
         code = atlas.face_code.to(dev)
-        flow = flow_maps(atlas, src_verts, K_src, frag_s, frag_t, depth_tol=depth_tol)
+        flow = _flow_maps(atlas, src_verts, K_src, frag_s, frag_t, cov_t, depth_tol)
+        topo_t = _topology(cov_t, code, bsz, height, width)
+        topo_s = _topology(cov_s, code, bsz, height, width)
     return SurfaceMaps(
         uv_to_src=tex.uv_to_src,
         uv_visible=tex.uv_visible,
@@ -506,8 +617,8 @@ def build_surface_maps(
         src_to_uv=src.to_uv,
         coarse_tgt=tgt.image,
         coarse_src=src.image,
-        topo_tgt=topology_maps(frag_t.pix_to_face, code),
-        topo_src=topology_maps(frag_s.pix_to_face, code),
+        topo_tgt=topo_t,
+        topo_src=topo_s,
         flow_src_from_tgt=flow.flow_src_from_tgt,
         flow_valid=flow.flow_valid,
         tgt_visible=flow.tgt_visible,

@@ -216,3 +216,92 @@ def test_bad_inputs_give_clear_errors():
     with pytest.raises(ValueError, match="image_size"):
         rasterize(v, torch.tensor([[0, 1, 2]]), (4,))
     assert isinstance(rasterize(v, torch.zeros(0, 3, dtype=torch.long), (4, 4)), Fragments)
+
+
+# -- the row-span path: exactness against the column-by-column fallback and the naive reference --
+
+def _equal(a, b):
+    return torch.equal(a.pix_to_face, b.pix_to_face) and torch.equal(a.bary, b.bary) and torch.equal(a.zbuf, b.zbuf)
+
+
+def _hard_scene(seed, bsz=2, nv=90, nf=400, size=(37, 53), dtype=torch.float32):
+    """Many overlapping faces, faces crossing the image border (and far outside it), degenerate
+    faces, faces behind the camera, axis-aligned and nearly horizontal edges, vertices on pixel
+    centres and edges."""
+    g = torch.Generator().manual_seed(seed)
+    h, w = size
+    v = torch.rand(bsz, nv, 3, generator=g, dtype=dtype) * torch.tensor([w * 1.5, h * 1.5, 3.0], dtype=dtype)
+    v = v - torch.tensor([w * 0.25, h * 0.25, 0.2], dtype=dtype)  # some z <= 0: behind the camera
+    v[:, : nv // 3, :2] = torch.round(v[:, : nv // 3, :2] * 2) / 2  # on pixel centres / edges: A == 0 edges, ties
+    v[:, nv // 3: nv // 3 + 6, 1] = v[:, nv // 3 + 6: nv // 3 + 12, 1] + 1e-4  # nearly horizontal edges
+    v[:, -3:, :2] *= 1e4  # huge coordinates
+    faces = torch.randint(0, nv, (nf, 3), generator=g)
+    faces[:12, 2] = faces[:12, 1]  # repeated vertex: degenerate
+    faces[12:24] = torch.stack([torch.arange(nv // 3, nv // 3 + 12), torch.arange(nv // 3 + 6, nv // 3 + 18) % nv,
+                                torch.randint(0, nv, (12,), generator=g)], 1)
+    return v, faces
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize("perspective_correct", [True, False])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_span_estimates_match_the_exact_column_scan(seed, perspective_correct, dtype, monkeypatch):
+    # With every tolerance at -1 each row goes through ``_exact_spans`` (every column of the box
+    # evaluated with the edge expression itself); the estimated spans must give the very same bits.
+    import hogan.render.raster as raster
+
+    verts, faces = _hard_scene(seed, dtype=dtype)
+    fast = rasterize(verts, faces, (37, 53), perspective_correct=perspective_correct)
+    setup = raster._span_setup
+
+    def all_exact(*args):
+        out = setup(*args)
+        out[8:10] = -1.0
+        return out
+
+    monkeypatch.setattr(raster, "_span_setup", all_exact)
+    exact = rasterize(verts, faces, (37, 53), perspective_correct=perspective_correct)
+    assert fast.mask.float().mean() > 0.3
+    assert _equal(fast, exact)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_dense_overlapping_scene_matches_naive(seed):
+    # float64: the huge coordinates leave float32 barycentrics only ~1e-5 accurate.
+    verts, faces = _hard_scene(seed, nf=150, size=(21, 26), dtype=torch.float64)
+    fast, ref, amb = _compare(verts, faces, (21, 26))
+    assert (~amb).float().mean() > 0.8
+    assert fast.pix_to_face[fast.mask].unique().numel() > 20  # many faces win somewhere
+    _compare(verts, faces, (21, 26), perspective_correct=False)
+
+
+def test_step_sizes_and_max_candidates_do_not_change_the_result(monkeypatch):
+    import hogan.render.raster as raster
+
+    verts, faces = _hard_scene(5, bsz=3)
+    ref = rasterize(verts, faces, (37, 53))
+    for cand, piece, max_candidates in [(7, 3, 1 << 22), (1, 1, 1 << 22), (1 << 22, 1 << 22, 5), (64, 16, 1000)]:
+        monkeypatch.setattr(raster, "_CAND_STEP", cand)
+        monkeypatch.setattr(raster, "_PIECE_STEP", piece)
+        assert _equal(ref, rasterize(verts, faces, (37, 53), max_candidates=max_candidates))
+
+
+def test_faces_far_outside_and_tiny_faces():
+    # A face far larger than the image, a face entirely outside it, sub-pixel faces between
+    # pixel centres (no centre: nothing) and on one (exactly that pixel).
+    verts = torch.tensor([[[-1e5, -1e5, 2.0], [1e5, -1e5, 2.0], [0.0, 1e5, 2.0],
+                           [50.0, 50.0, 1.0], [60.0, 50.0, 1.0], [50.0, 60.0, 1.0],
+                           [3.1, 3.1, 1.0], [3.4, 3.1, 1.0], [3.1, 3.4, 1.0],
+                           [5.4, 5.4, 1.0], [5.7, 5.4, 1.0], [5.4, 5.7, 1.0]]])
+    faces = torch.arange(12).view(4, 3)
+    frag = rasterize(verts, faces, (16, 12))
+    p2f = frag.pix_to_face[0]
+    assert p2f[5, 5] == 3
+    assert (p2f[p2f != 3] == 0).all() and (p2f == 3).sum() == 1
+    ref, amb = rasterize_naive(verts, faces, (16, 12))
+    assert torch.equal(frag.pix_to_face[~amb], ref.pix_to_face[~amb])
+
+
+def test_image_side_limit():
+    with pytest.raises(ValueError, match="at most"):
+        rasterize(torch.rand(1, 3, 3), torch.tensor([[0, 1, 2]]), (4, (1 << 22) + 1))

@@ -350,3 +350,125 @@ def test_atlas_parts_live_in_the_render_layer():
 
     assert hogan.pipeline.hand_atlas_part is atlas_mod.hand_atlas_part
     assert hogan.pipeline.object_atlas_part is atlas_mod.object_atlas_part
+
+
+# -- the covered-pixel / cached-table implementations against the plain full-map formulas --------
+
+def _ref_project(points, K):
+    cam = torch.matmul(points, K.transpose(1, 2))
+    z = points[..., 2:3]
+    denom = torch.where(z.abs() < 1e-9, torch.full_like(z, 1e-9), z)
+    return torch.cat([cam[..., :2] / denom + 0.5, z], -1)
+
+
+def _ref_points(verts, faces, face, bary):
+    corners = faces[face.clamp_min(0)]
+    out = None
+    for k in range(3):
+        term = torch.gather(verts, 1, corners[..., k:k + 1].expand(-1, -1, 3)) * bary[..., k:k + 1]
+        out = term if out is None else out.add_(term)
+    return out * (face >= 0)[..., None].to(out.dtype)
+
+
+def _ref_visible(face, z, xy, frag, fh, tol):
+    bsz, h, w = frag.pix_to_face.shape
+    j, i = torch.floor(xy[..., 0]).long(), torch.floor(xy[..., 1]).long()
+    inside = (j >= 0) & (j < w) & (i >= 0) & (i < h)
+    lin = torch.where(inside, i * w + j, torch.zeros_like(i))
+    seen = torch.gather(frag.pix_to_face.reshape(bsz, -1), 1, lin)
+    zseen = torch.gather(frag.zbuf.reshape(bsz, -1), 1, lin)
+    same_part = (seen >= 0) & ((seen < fh) == (face < fh))
+    return inside & (face >= 0) & ((seen == face) | (same_part & ((z - zseen).abs() <= tol)))
+
+
+def _reference_maps(atlas, src_verts, tgt_verts, K, image, obj_idx, fill=0.25, tol=0.004):
+    """Every map with full-size tensors and the formulas of the module docs, one step at a time."""
+    bsz, _, h, w = image.shape
+    fh, size, aw = atlas.num_hand_faces, atlas.size, atlas.width
+    frag_s = rasterize(_ref_project(src_verts, K), atlas.faces, (h, w))
+    frag_t = rasterize(_ref_project(tgt_verts, K), atlas.faces, (h, w))
+    t_idx, t_face, t_bary = atlas.texel_tables(obj_idx)
+    pts = _ref_points(src_verts, atlas.faces, t_face, t_bary)
+    xy = _ref_project(pts, K)[..., :2]
+    vis = _ref_visible(t_face, pts[..., 2], xy, frag_s, fh, tol)
+    colour = sample_at(image, xy[:, :, None, :])[..., 0].transpose(1, 2)
+    colour = torch.where((vis & (t_face < fh))[..., None], colour, torch.full_like(colour, fill))
+    valid = t_face >= 0
+    flat = torch.where(valid, t_idx, torch.full_like(t_idx, size * aw))
+    out = {}
+    xy0 = torch.where(valid[..., None], xy, torch.zeros_like(xy))
+    for name, val, ch in [("texture_u", colour, 3), ("uv_to_src", xy0, 2), ("uv_visible", vis.float()[..., None], 1),
+                          ("uv_mask", valid.float()[..., None], 1)]:
+        buf = torch.zeros(bsz, size * aw + 1, ch).scatter_(1, flat[..., None].expand(-1, -1, ch), val)
+        out[name] = buf[:, :-1].view(bsz, size, aw, ch)
+    tex = out["texture_u"].permute(0, 3, 1, 2).clone()
+    x0 = size + atlas.gap
+    tex[:, :, :, x0:x0 + size] = atlas.chart_textures[obj_idx]
+    mask = out["uv_mask"].permute(0, 3, 1, 2)
+    out["texture_u"], out["uv_mask"] = tex * mask, mask
+    out["uv_visible"] = out["uv_visible"].permute(0, 3, 1, 2)
+    for side, frag in (("tgt", frag_t), ("src", frag_s)):
+        face, bary = frag.pix_to_face.reshape(bsz, -1), frag.bary.reshape(bsz, -1, 3)
+        cuv = atlas.face_corner_uv[face.clamp_min(0)]
+        uv = cuv[:, :, 0] * bary[..., 0:1] + cuv[:, :, 1] * bary[..., 1:2] + cuv[:, :, 2] * bary[..., 2:3]
+        fg = (face >= 0)[..., None]
+        uv = (uv * fg).view(bsz, h, w, 2)
+        out[f"{side}_to_uv"] = uv
+        out[f"coarse_{side}"] = sample_at(out["texture_u"], uv) * fg.view(bsz, 1, h, w)
+        topo = torch.where(fg, atlas.face_code[face.clamp_min(0)], torch.zeros(1))
+        out[f"topo_{side}"] = topo.view(bsz, h, w, 4).permute(0, 3, 1, 2)
+    face_t, bary_t = frag_t.pix_to_face.reshape(bsz, -1), frag_t.bary.reshape(bsz, -1, 3)
+    pts_t = _ref_points(src_verts, atlas.faces, face_t, bary_t)
+    xy_t = _ref_project(pts_t, K)[..., :2]
+    ii, jj = torch.meshgrid(torch.arange(h) + 0.5, torch.arange(w) + 0.5, indexing="ij")
+    base = torch.stack([jj, ii], -1).view(1, -1, 2)
+    fg_t = (face_t >= 0)[..., None]
+    flow = torch.where(fg_t, xy_t - base, torch.zeros_like(xy_t))
+    out["flow_src_from_tgt"] = flow.view(bsz, h, w, 2).permute(0, 3, 1, 2)
+    fg_vis = _ref_visible(face_t, pts_t[..., 2], xy_t, frag_s, fh, tol)
+    out["tgt_visible"] = fg_vis.view(bsz, 1, h, w).float()
+    out["flow_valid"] = (fg_vis & (face_t < fh)).view(bsz, 1, h, w).float()
+    return out, frag_s, frag_t
+
+
+def test_maps_equal_the_full_map_formulas_bit_for_bit():
+    # Two samples showing different objects (texel lists of different lengths: padding), a
+    # target pose that moves and tilts the meshes (flow, occlusion, parts leaving the image).
+    hand, hv = grid_part(11, 0.04, 0.5, name="hand", bump=-0.01)
+    o0, v0 = grid_part(5, 0.015, 0.45, centre=(0.02, 0.0), texture=smooth_texture(16), name="o0")
+    o1, v1 = grid_part(8, 0.025, 0.47, centre=(-0.015, 0.01), texture=smooth_texture(16, 0.5), name="o1", bump=0.01)
+    atlas = SurfaceAtlas(hand, [o0, o1], size=48)
+    idx = torch.tensor([1, 0])
+    src = atlas.combine_vertices(hv[None].repeat(2, 1, 1), [v1, v0], idx)
+    c, s = math.cos(0.3), math.sin(0.3)
+    rot = torch.tensor([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    centre = torch.tensor([0.0, 0.0, 0.48])
+    tgt = (src - centre) @ rot.T + centre + torch.tensor([0.012, -0.004, 0.0])
+    image = torch.rand(2, 3, H, W, generator=torch.Generator().manual_seed(0)) * 2 - 1
+    ref, frag_s, frag_t = _reference_maps(atlas, src, tgt, K_of(2), image, idx)
+    maps = build_surface_maps(atlas, src, tgt, K_of(2), K_of(2), image, idx, fill_value=0.25)
+    for name, want in ref.items():
+        got = getattr(maps, name)
+        assert got.shape == want.shape and torch.equal(got, want), name
+    for got, want in ((maps.frag_src, frag_s), (maps.frag_tgt, frag_t)):
+        assert torch.equal(got.pix_to_face, want.pix_to_face) and torch.equal(got.bary, want.bary)
+        assert torch.equal(got.zbuf, want.zbuf)
+    # the per-equation entry points give the same maps
+    assert torch.equal(topology_maps(frag_t.pix_to_face, atlas.face_code), ref["topo_tgt"])
+    assert torch.equal(atlas_to_image(atlas, frag_s, ref["texture_u"]).image, ref["coarse_src"])
+    flow = flow_maps(atlas, src, K_of(2), frag_s, frag_t)
+    assert torch.equal(flow.flow_src_from_tgt, ref["flow_src_from_tgt"])
+    assert torch.equal(flow.tgt_visible, ref["tgt_visible"])
+    assert maps.tgt_visible.sum() > 50 and (maps.tgt_visible < (maps.frag_tgt.mask[:, None].float())).any()
+    assert (maps.frag_tgt.mask.float().mean(dim=(1, 2)) < 0.9).all()
+
+
+def test_project_without_autograd_equals_the_autograd_path():
+    g = torch.Generator().manual_seed(1)
+    pts = torch.randn(3, 5000, 3, generator=g) * 0.1 + torch.tensor([0.0, 0.0, 0.4])
+    pts[0, :7, 2] = torch.tensor([0.0, -0.0, 1e-12, -1e-12, -0.3, float("nan"), 2.0])
+    K = K_of(3) + torch.randn(3, 3, 3, generator=g) * torch.tensor([[1.0, 0.1, 1.0], [0.0, 1.0, 1.0], [0.0, 0.0, 0.0]])
+    fast = project(pts, K)
+    slow = project(pts.clone().requires_grad_(True), K).detach()
+    assert torch.equal(fast.nan_to_num(123.0), slow.nan_to_num(123.0))
+    assert torch.equal(fast[..., 2].nan_to_num(123.0), pts[..., 2].nan_to_num(123.0))
