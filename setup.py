@@ -24,6 +24,8 @@ setup(
         "ai-edge-litert>=1.2,<3",
     ],
     extras_require={
-        "dev": ["pytest>=7.0", "smplx==0.1.28"],
+        # The studio (python -m hogan.apps.studio) and its browser test come with the dev install.
+        "dev": ["pytest>=7.0", "smplx==0.1.28", "gradio>=6.33,<7", "playwright>=1.66,<2"],
+        "studio": ["gradio>=6.33,<7", "playwright>=1.66,<2"],
     },
 )
