@@ -23,3 +23,14 @@ def synthetic_cache(tmp_path_factory):
 
 #: Devices every device-parametrised test runs on: the CPU, and CUDA when this machine has it.
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+
+
+def snapshot_files(root):
+    """``{relative path: bytes}`` of every file below ``root``: equal snapshots = nothing was changed."""
+    out = {}
+    for folder, _, names in os.walk(root):
+        for name in names:
+            path = os.path.join(folder, name)
+            with open(path, "rb") as fh:
+                out[os.path.relpath(path, root)] = fh.read()
+    return out

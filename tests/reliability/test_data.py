@@ -6,8 +6,6 @@ Every broken file here is real: a valid image written with cv2 / PIL and then cu
 rewritten with a NaN or without a key, a fixture tree in the exact DexYCB layout
 (``tests/data/fixtures.py``).
 """
-import io
-import os
 import re
 import shutil
 import sys

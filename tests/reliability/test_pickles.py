@@ -30,6 +30,7 @@ from hogan.data.ho3d import HO3DDataset, load_ho3d_meta  # noqa: E402
 from hogan.data.synthetic import SyntheticConfig, SyntheticDataset, generate_synthetic  # noqa: E402
 from hogan.hand.mano import read_mano_pkl  # noqa: E402
 from hogan.utils.errors import DataError, UnsafeFileError  # noqa: E402
+from conftest import snapshot_files
 
 TINY = dict(seed=2, image_size=32, num_train_sequences=1, num_test_sequences=1, frames_per_sequence=2,
             texture_size=64, obj_max_faces=600, num_test_pairs=2)
@@ -68,14 +69,7 @@ def synthetic_copy(synthetic, tmp_path):
     return root
 
 
-def _snapshot(root):
-    out = {}
-    for d, _, names in os.walk(root):
-        for n in names:
-            p = os.path.join(d, n)
-            with open(p, "rb") as fh:
-                out[os.path.relpath(p, root)] = fh.read()
-    return out
+_snapshot = snapshot_files
 
 
 def _assert_refused(err, path):

@@ -25,6 +25,7 @@ ROOT = os.path.dirname(os.path.dirname(HERE))
 from hogan.data.synthetic import SyntheticConfig, SyntheticDataset, ensure_synthetic, generate_synthetic  # noqa: E402
 from hogan.data.synthetic import dataset as syn_dataset  # noqa: E402
 from hogan.utils.errors import DataError, MissingFileError  # noqa: E402
+from conftest import snapshot_files
 
 TINY = dict(seed=2, image_size=32, num_train_sequences=1, num_test_sequences=1, frames_per_sequence=2,
             texture_size=64, obj_max_faces=600, num_test_pairs=2)
@@ -34,14 +35,7 @@ def _env():
     return dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
 
 
-def _files(root):
-    out = {}
-    for d, _, names in os.walk(root):
-        for n in names:
-            p = os.path.join(d, n)
-            with open(p, "rb") as fh:
-                out[os.path.relpath(p, root)] = fh.read()
-    return out
+_files = snapshot_files
 
 
 def _modes(root):
