@@ -229,17 +229,11 @@ class StudioEngine:
         return out
 
     def _source_hand_features(self) -> List[torch.Tensor]:
-        """The hand stream's source-branch encoder outputs: ``[stem, stage 0, stage 1, ...]``."""
+        """The hand stream's source-branch encoder outputs (:meth:`HandStream.encode_source`)."""
         from hogan.render.surface import topo_hand
 
-        hs, st = self.generator.hand, self._src
-        cond_s = topo_hand(st["topo_src"]) if hs.config.use_topology else None
-        h = hs.source_net.encode_stem(st["src_image"] * st["mask_hand_src"])
-        feats = [h]
-        for i in range(len(hs.samplers)):
-            h = hs.source_net.encode_stage(i, h, cond_s)
-            feats.append(h)
-        return feats
+        st = self._src
+        return self.generator.hand.encode_source(st["src_image"], st["mask_hand_src"], topo_hand(st["topo_src"]))
 
     @torch.inference_mode()
     def set_texture_edit(self, edit: Optional[TextureEdit]) -> None:
@@ -352,22 +346,10 @@ class StudioEngine:
         return visible_texture_centre(maps, self.pipeline.atlas)
 
     def _hand_target(self, coarse, mask_hand, topo_hand_t, flow, flow_valid):
-        """The hand stream's target branch on the cached source features (``HandStream.forward``
-        with ``with_source=False``): ``(I_h, features)``."""
-        hs = self.generator.hand
-        feats = self._src["hand_features"]
-        cond_t = topo_hand_t if hs.config.use_topology else None
-        x_t = coarse * mask_hand
-        n_down = hs.config.widths.n_down
-        h_t = hs.target_net.encode_stem(x_t)
-        skips = [h_t]
-        for i, sampler in enumerate(hs.samplers):
-            h_t = hs.target_net.encode_stage(i, h_t, cond_t)
-            h_t = sampler(feats[i + 1], h_t, flow, flow_valid)
-            if i < n_down - 1:
-                skips.append(h_t)
-        feat = hs.target_net.decode(h_t, skips)
-        return hs.target_net.to_image(feat, x_t if hs.config.residual else None), feat
+        """The hand stream's target branch on the cached source features
+        (:meth:`HandStream.target_branch`): ``(I_h, features)``."""
+        return self.generator.hand.target_branch(self._src["hand_features"], coarse, mask_hand, topo_hand_t, flow,
+                                                 flow_valid)
 
     def _generator_inputs(self, coarse, topo_hand_t, topo_obj_t, mask_hand, mask_obj, flow, bg_mask, bg_fill, paste):
         """:class:`~hogan.models.inputs.GeneratorInputs` of the current pair (generators without the split)."""

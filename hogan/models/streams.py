@@ -122,27 +122,42 @@ class HandStream(nn.Module):
             build_sampler(config.sampler, self.target_net.stage_channels(i))
             for i in range(self.target_net.num_stages))
 
-    def forward(self, src_image, src_mask_hand, src_topo_hand, tgt_coarse, tgt_mask_hand, tgt_topo_hand,
-                flow, flow_valid, with_source: bool = True) -> HandStreamOutput:
-        cond_s, cond_t = (src_topo_hand, tgt_topo_hand) if self.config.use_topology else (None, None)
-        x_s = src_image * src_mask_hand
-        x_t = tgt_coarse * tgt_mask_hand
+    def encode_source(self, src_image, src_mask_hand, src_topo_hand) -> List[torch.Tensor]:
+        """The source branch's encoder outputs ``[stem, stage 0, ..., stage S-1]`` (what the samplers
+        read; they depend on the source only, so a caller may compute them once per source)."""
+        cond_s = src_topo_hand if self.config.use_topology else None
+        h = self.source_net.encode_stem(src_image * src_mask_hand)
+        feats = [h]
+        for i in range(len(self.samplers)):
+            h = self.source_net.encode_stage(i, h, cond_s)
+            feats.append(h)
+        return feats
 
+    def target_branch(self, source_features: List[torch.Tensor], tgt_coarse, tgt_mask_hand, tgt_topo_hand,
+                      flow, flow_valid):
+        """The target branch on :meth:`encode_source`'s features: ``(image_t, features_t)``."""
+        cond_t = tgt_topo_hand if self.config.use_topology else None
+        x_t = tgt_coarse * tgt_mask_hand
         n_down = self.config.widths.n_down
-        h_s, h_t = self.source_net.encode_stem(x_s), self.target_net.encode_stem(x_t)
-        skips_s: List[torch.Tensor] = [h_s]
+        h_t = self.target_net.encode_stem(x_t)
         skips_t: List[torch.Tensor] = [h_t]
         for i, sampler in enumerate(self.samplers):
-            h_s = self.source_net.encode_stage(i, h_s, cond_s)
             h_t = self.target_net.encode_stage(i, h_t, cond_t)
-            h_t = sampler(h_s, h_t, flow, flow_valid)
+            h_t = sampler(source_features[i + 1], h_t, flow, flow_valid)
             if i < n_down - 1:
-                skips_s.append(h_s)
                 skips_t.append(h_t)
         feat_t = self.target_net.decode(h_t, skips_t)
-        res = self.config.residual
-        image_t = self.target_net.to_image(feat_t, x_t if res else None)
+        return self.target_net.to_image(feat_t, x_t if self.config.residual else None), feat_t
+
+    def forward(self, src_image, src_mask_hand, src_topo_hand, tgt_coarse, tgt_mask_hand, tgt_topo_hand,
+                flow, flow_valid, with_source: bool = True) -> HandStreamOutput:
+        feats_s = self.encode_source(src_image, src_mask_hand, src_topo_hand)
+        image_t, feat_t = self.target_branch(feats_s, tgt_coarse, tgt_mask_hand, tgt_topo_hand, flow, flow_valid)
         if not with_source:
             return HandStreamOutput(image_t, feat_t, None, None)
-        feat_s = self.source_net.decode(h_s, skips_s)
-        return HandStreamOutput(image_t, feat_t, self.source_net.to_image(feat_s, x_s if res else None), feat_s)
+        # The source decoder's skips are the stem and the encoder outputs above each downsampling
+        # but the last (the same levels as the target's), its input the deepest features.
+        feat_s = self.source_net.decode(feats_s[-1], feats_s[:self.config.widths.n_down])
+        x_s = src_image * src_mask_hand
+        return HandStreamOutput(image_t, feat_t, self.source_net.to_image(feat_s, x_s if self.config.residual else None),
+                                feat_s)
