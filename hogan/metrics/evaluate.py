@@ -167,7 +167,7 @@ def evaluate(
     p2 = {"generated": 0.0, "target": 0.0, "error": 0.0}
     kp_metric, kp_unavailable = None, None
     if keypoints is not None:
-        from hogan.metrics.keypoints import KeypointMetric
+        from hogan.metrics.keypoints import KeypointMetric, has_hand_pose
 
         try:
             kp_metric = KeypointMetric()
@@ -191,8 +191,6 @@ def evaluate(
         err_power = (err - err.mean((2, 3), keepdim=True)).square().mean((1, 2, 3)).double()
         p2["error"] += float((period2_energy(err) * err_power).sum())
         if kp_metric is not None:
-            from hogan.metrics.keypoints import has_hand_pose
-
             kp_metric.update(pred01, target01, keypoints(batch).to(pred01.device),
                              valid=has_hand_pose(batch["tgt"]).to(pred01.device))
         if write_images:

@@ -94,7 +94,7 @@ def _numpy_rng_globals():
     return allowed
 
 
-def _torch_load(path: str, map_location="cpu") -> Dict[str, Any]:
+def _torch_load(path: str, map_location="cpu", mmap: bool = False) -> Dict[str, Any]:
     """``torch.load(path, weights_only=True)``: tensors and plain Python data only.
 
     Format-1 training checkpoints also hold the NumPy RNG state as an ndarray; its numpy globals
@@ -115,7 +115,7 @@ def _torch_load(path: str, map_location="cpu") -> Dict[str, Any]:
                                f"assets/hogan_synthetic.pt)")
     try:
         with torch.serialization.safe_globals(_numpy_rng_globals()):
-            return torch.load(path, map_location=map_location, weights_only=True)
+            return torch.load(path, map_location=map_location, weights_only=True, mmap=mmap)
     except pickle.UnpicklingError as exc:
         text = str(exc)
         marker = "Unsupported global: GLOBAL "
@@ -133,14 +133,16 @@ def _torch_load(path: str, map_location="cpu") -> Dict[str, Any]:
                               f"corrupt") from None
 
 
-def read_payload(path: str, map_location="cpu") -> Dict[str, Any]:
-    """The payload of a checkpoint or export file of any supported version, upgraded (see :func:`upgrade`)."""
-    return upgrade(_torch_load(path, map_location), where=path)
+def read_payload(path: str, map_location="cpu", mmap: bool = False) -> Dict[str, Any]:
+    """The payload of a checkpoint or export file of any supported version, upgraded (see :func:`upgrade`).
+    ``mmap`` maps the tensors from the file instead of reading them (for callers that need only the
+    plain fields)."""
+    return upgrade(_torch_load(path, map_location, mmap), where=path)
 
 
 def read_config(path: str) -> ExperimentConfig:
     """The resolved experiment config a checkpoint or export file was trained with."""
-    return ExperimentConfig.from_dict(read_payload(path)["config"])
+    return ExperimentConfig.from_dict(read_payload(path, mmap=True)["config"])
 
 
 # ----------------------------------------------------------------------------------------------
